@@ -1,0 +1,453 @@
+"""DQN with the SVO reward, in the style of CleanRL's dqn.py.
+
+The env supplies the (SVO-mixed) reward; this module knows only gymnasium
+spaces. Hyperparameters live in ``DQNConfig``; ``train`` reads top to bottom:
+act epsilon-greedily, store, sample, compute the TD target, step the optimizer,
+update the target network.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from hcdqn.errors import ConfigError
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "sigmoid": nn.Sigmoid}
+
+
+@dataclass
+class DQNConfig:
+    total_steps: int = 30_000  # env steps, summed over vector envs
+    learning_rate: float = 5e-4
+    gamma: float = 0.99
+    hidden_sizes: tuple[int, ...] = (128, 128)
+    activation: str = "relu"  # relu | tanh | sigmoid (the seed paper's)
+    optimizer: str = "adam"  # adam | sgd
+    adam_beta1: float = 0.9  # the seed paper's "momentum"
+    adam_beta2: float = 0.999
+    adam_eps: float = 1e-8
+    sgd_momentum: float = 0.9
+    fused_adam: bool = True  # fused Adam kernel where torch has one
+    loss: str = "huber"  # huber | mse
+    buffer_size: int = 100_000
+    batch_size: int = 64
+    learning_starts: int = 1_000
+    train_freq: int = 1  # env steps (per env) between training rounds
+    gradient_steps: int = 1  # updates per training round
+    target_update: str = "hard"  # hard | polyak
+    target_update_interval: int = 500  # env steps between hard updates
+    tau: float = 0.005  # polyak rate
+    double_dqn: bool = True
+    epsilon_schedule: str = "linear"  # linear | exponential
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    exploration_fraction: float = 0.3  # linear: share of total_steps to reach epsilon_end
+    epsilon_decay: float = 1e-4  # exponential: eps = end + (start - end) exp(-decay * step)
+    max_grad_norm: float = 10.0
+    seed: int = 0
+    device: str = "cpu"  # cpu | cuda | auto
+    torch_threads: int = 1
+    checkpoint_interval: int = 0  # env steps between checkpoints; 0 = only at the end
+    save_buffer: bool = False  # include the replay buffer in checkpoints (for exact resume)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> DQNConfig:
+        known = {f.name: f for f in fields(cls)}
+        for key in values:
+            if key not in known:
+                raise ConfigError(f"unknown key 'dqn.{key}'; allowed: {', '.join(known)}")
+        cfg = cls(**{k: (tuple(v) if k == "hidden_sizes" else v) for k, v in values.items()})
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> None:
+        choices = {
+            "activation": ACTIVATIONS,
+            "optimizer": ("adam", "sgd"),
+            "loss": ("huber", "mse"),
+            "target_update": ("hard", "polyak"),
+            "epsilon_schedule": ("linear", "exponential"),
+            "device": ("cpu", "cuda", "auto"),
+        }
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"dqn.{key} = {getattr(self, key)!r} is invalid; allowed: one of {', '.join(allowed)}")
+        positive = ("total_steps", "batch_size", "buffer_size", "train_freq", "gradient_steps", "target_update_interval")
+        for key in positive:
+            value = getattr(self, key)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"dqn.{key} = {value!r} is invalid; allowed: an integer >= 1")
+        for key in ("learning_rate", "gamma", "tau", "epsilon_start", "epsilon_end", "exploration_fraction"):
+            value = getattr(self, key)
+            low, high = (1e-12, 10.0) if key == "learning_rate" else (0.0, 1.0)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+                raise ConfigError(f"dqn.{key} = {value!r} is invalid; allowed: a number in [{low:g}, {high:g}]")
+        if not self.hidden_sizes or any(not isinstance(h, int) or h < 1 for h in self.hidden_sizes):
+            raise ConfigError(f"dqn.hidden_sizes = {list(self.hidden_sizes)!r} is invalid; allowed: a non-empty list of integers >= 1")
+
+
+class QNetwork(nn.Module):
+    """An MLP from observations to one Q-value per action."""
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
+        super().__init__()
+        layers, width = [], obs_dim
+        for size in hidden_sizes:
+            layers += [nn.Linear(width, size), ACTIVATIONS[activation]()]
+            width = size
+        layers.append(nn.Linear(width, n_actions))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class ReplayBuffer:
+    """A preallocated numpy ring of transitions. ``terminated`` excludes truncation,
+    so truncated transitions still bootstrap from their next observation."""
+
+    def __init__(self, capacity: int, obs_dim: int, seed: int = 0) -> None:
+        self.capacity = capacity
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.pos = 0
+        self.size = 0
+        self.rng = np.random.default_rng(seed)
+
+    def add(self, obs, next_obs, actions, rewards, terminated) -> None:
+        """Add a batch of transitions (one per env)."""
+        for i in range(len(actions)):
+            j = self.pos
+            self.obs[j], self.next_obs[j] = obs[i], next_obs[i]
+            self.actions[j], self.rewards[j], self.terminated[j] = actions[i], rewards[i], terminated[i]
+            self.pos = (self.pos + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int) -> tuple[np.ndarray, ...]:
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
+
+    def state_dict(self) -> dict:
+        n = self.size
+        return {
+            **{name: getattr(self, name)[:n].copy() for name in ("obs", "next_obs", "actions", "rewards", "terminated")},
+            "pos": self.pos,
+            "size": self.size,
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        n = state["size"]
+        for name in ("obs", "next_obs", "actions", "rewards", "terminated"):
+            getattr(self, name)[:n] = state[name][:n]
+        self.pos, self.size = state["pos"], n
+        self.rng.bit_generator.state = state["rng"]
+
+
+def td_targets(rewards, next_q_target, terminated, gamma, next_q_online=None) -> torch.Tensor:
+    """r + gamma * (1 - terminated) * Q_target(s', a*), a* = argmax of the online net (double DQN) or the target."""
+    if next_q_online is not None:
+        best = next_q_online.argmax(dim=1, keepdim=True)
+        next_value = next_q_target.gather(1, best).squeeze(1)
+    else:
+        next_value = next_q_target.max(dim=1).values
+    return rewards + gamma * (1.0 - terminated) * next_value
+
+
+def epsilon_at(cfg: DQNConfig, step: int) -> float:
+    if cfg.epsilon_schedule == "exponential":
+        return cfg.epsilon_end + (cfg.epsilon_start - cfg.epsilon_end) * math.exp(-cfg.epsilon_decay * step)
+    span = max(1.0, cfg.exploration_fraction * cfg.total_steps)
+    return cfg.epsilon_start + min(1.0, step / span) * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("dqn.device = 'cuda' is invalid here; allowed: cpu or auto (no CUDA device is available)")
+    return torch.device(name)
+
+
+class DQNAgent:
+    """Networks, optimizer and counters; ``act`` is what evaluation calls."""
+
+    def __init__(self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig) -> None:
+        cfg.validate()
+        torch.set_num_threads(cfg.torch_threads)
+        self.cfg = cfg
+        self.observation_space, self.action_space = observation_space, action_space
+        self.obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
+        self.device = resolve_device(cfg.device)
+        seed_everything(cfg.seed)
+        self.q = QNetwork(self.obs_dim, self.n_actions, cfg.hidden_sizes, cfg.activation).to(self.device)
+        self.target = QNetwork(self.obs_dim, self.n_actions, cfg.hidden_sizes, cfg.activation).to(self.device)
+        self.target.load_state_dict(self.q.state_dict())
+        if cfg.optimizer == "adam":
+            self.optimizer = torch.optim.Adam(
+                self.q.parameters(),
+                lr=cfg.learning_rate,
+                betas=(cfg.adam_beta1, cfg.adam_beta2),
+                eps=cfg.adam_eps,
+                fused=cfg.fused_adam or None,
+            )
+        else:
+            self.optimizer = torch.optim.SGD(self.q.parameters(), lr=cfg.learning_rate, momentum=cfg.sgd_momentum)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.step = 0  # env steps so far
+        self.updates = 0
+        self.episodes = 0
+
+    @property
+    def epsilon(self) -> float:
+        return epsilon_at(self.cfg, self.step)
+
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+        return self.q(x.reshape(-1, self.obs_dim)).cpu().numpy()
+
+    def act(self, obs: np.ndarray, epsilon: float = 0.0) -> np.ndarray | int:
+        """Greedy (epsilon = 0) or epsilon-greedy actions for one observation or a batch."""
+        batch = np.asarray(obs).reshape(-1, self.obs_dim)
+        actions = self.q_values(batch).argmax(axis=1)
+        if epsilon > 0:
+            explore = self.rng.random(len(actions)) < epsilon
+            actions = np.where(explore, self.rng.integers(0, self.n_actions, len(actions)), actions)
+        return actions if np.asarray(obs).ndim > 1 else int(actions[0])
+
+    def update(self) -> tuple[float, float]:
+        """One gradient step on a sampled batch; returns (loss, mean Q)."""
+        cfg, dev = self.cfg, self.device
+        obs, actions, rewards, next_obs, terminated = self.buffer.sample(cfg.batch_size)
+        obs_t, next_obs_t = torch.as_tensor(obs, device=dev), torch.as_tensor(next_obs, device=dev)
+        rewards_t, terminated_t = torch.as_tensor(rewards, device=dev), torch.as_tensor(terminated, device=dev)
+        with torch.no_grad():
+            online_next = self.q(next_obs_t) if cfg.double_dqn else None
+            target = td_targets(rewards_t, self.target(next_obs_t), terminated_t, cfg.gamma, online_next)
+        q_taken = self.q(obs_t).gather(1, torch.as_tensor(actions, device=dev).unsqueeze(1)).squeeze(1)
+        loss = F.smooth_l1_loss(q_taken, target) if cfg.loss == "huber" else F.mse_loss(q_taken, target)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm > 0:
+            nn.utils.clip_grad_norm_(self.q.parameters(), cfg.max_grad_norm)
+        self.optimizer.step()
+        self.updates += 1
+        return float(loss.item()), float(q_taken.mean().item())
+
+    def update_target(self) -> None:
+        if self.cfg.target_update == "hard":
+            self.target.load_state_dict(self.q.state_dict())
+            return
+        with torch.no_grad():
+            for p, tp in zip(self.q.parameters(), self.target.parameters()):
+                tp.mul_(1.0 - self.cfg.tau).add_(p, alpha=self.cfg.tau)
+
+    # -- checkpoints ---------------------------------------------------------
+    def save(self, path: str | Path, include_buffer: bool | None = None) -> None:
+        """Write a checkpoint atomically (temporary file, then rename)."""
+        include_buffer = self.cfg.save_buffer if include_buffer is None else include_buffer
+        state = {
+            "format": "hcdqn-dqn-1",
+            "config": asdict(self.cfg),
+            "obs_shape": tuple(self.observation_space.shape),
+            "n_actions": self.n_actions,
+            "q": self.q.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "step": self.step,
+            "updates": self.updates,
+            "episodes": self.episodes,
+            "epsilon": self.epsilon,
+            "rng": {
+                "agent": self.rng.bit_generator.state,
+                "python": random.getstate(),
+                "numpy": np.random.get_state(),
+                "torch": torch.get_rng_state(),
+            },
+            "buffer": self.buffer.state_dict() if include_buffer else None,
+        }
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        os.close(fd)
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | Path, observation_space=None, action_space=None) -> DQNAgent:
+        """Load a checkpoint; with spaces given, check they match the checkpoint's."""
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=False)
+            if not isinstance(state, dict) or state.get("format") != "hcdqn-dqn-1":
+                raise ValueError("not an hcdqn DQN checkpoint")
+        except FileNotFoundError:
+            raise ConfigError(f"checkpoint {path}: file not found") from None
+        except Exception as exc:  # torch raises many kinds for a corrupt file
+            raise ConfigError(f"checkpoint {path}: corrupt or unreadable ({type(exc).__name__}: {exc})"[:300]) from None
+        obs_shape, n_actions = tuple(state["obs_shape"]), state["n_actions"]
+        if observation_space is not None and tuple(observation_space.shape) != obs_shape:
+            raise ConfigError(
+                f"checkpoint {path}: observation shape {obs_shape} does not match the env's {tuple(observation_space.shape)}"
+            )
+        if action_space is not None and int(action_space.n) != n_actions:
+            raise ConfigError(f"checkpoint {path}: {n_actions} actions do not match the env's {int(action_space.n)}")
+        cfg = DQNConfig.from_dict({k: v for k, v in state["config"].items()})
+        obs_space = observation_space or gym.spaces.Box(-1.0, 1.0, shape=obs_shape, dtype=np.float32)
+        agent = cls(obs_space, action_space or gym.spaces.Discrete(n_actions), cfg)
+        agent.q.load_state_dict(state["q"])
+        agent.target.load_state_dict(state["target"])
+        agent.optimizer.load_state_dict(state["optimizer"])
+        agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
+        agent.rng.bit_generator.state = state["rng"]["agent"]
+        random.setstate(state["rng"]["python"])
+        np.random.set_state(state["rng"]["numpy"])
+        torch.set_rng_state(state["rng"]["torch"])
+        if state["buffer"] is not None:
+            agent.buffer.load_state_dict(state["buffer"])
+        return agent
+
+
+@dataclass
+class EpisodeLog:
+    step: int
+    episode: int
+    ret: float
+    collision: int
+    length: int
+    epsilon: float
+    loss: float
+    q_mean: float
+    metrics: dict = field(default_factory=dict)
+
+
+def finished_episodes(infos: dict, done: np.ndarray) -> list[tuple[int, dict]]:
+    """(env index, final info) for each env that ended this step (gymnasium SAME_STEP autoreset)."""
+    final = infos.get("final_info")
+    out = []
+    for i in np.flatnonzero(done):
+        if final is None:
+            out.append((int(i), {}))
+            continue
+        out.append((int(i), {k: _pick(v, i) for k, v in final.items() if not k.startswith("_")}))
+    return out
+
+
+def _pick(value, i):
+    if isinstance(value, dict):
+        return {k: _pick(v, i) for k, v in value.items() if not k.startswith("_")}
+    return value[i].item() if hasattr(value[i], "item") else value[i]
+
+
+def train(
+    envs: gym.vector.VectorEnv,
+    cfg: DQNConfig,
+    agent: DQNAgent | None = None,
+    on_episode: Callable[[EpisodeLog], None] | None = None,
+    checkpoint_path: str | Path | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> DQNAgent:
+    """Train on a vector env created with ``autoreset_mode=SAME_STEP``. Pass `agent` to resume."""
+    if agent is None:
+        agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
+    n_envs = envs.num_envs
+    obs, _ = envs.reset(seed=[cfg.seed + agent.episodes * 7919 + i for i in range(n_envs)])
+    returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
+    losses, qs = [], []
+    last_checkpoint = agent.step
+    rounds = 0
+    while agent.step < cfg.total_steps:
+        # 1. act: uniformly at random until learning starts, then epsilon-greedily
+        if agent.step < cfg.learning_starts:
+            actions = agent.rng.integers(0, agent.n_actions, n_envs)
+        else:
+            actions = agent.act(obs, agent.epsilon)
+        next_obs, rewards, terminated, truncated, infos = envs.step(actions)
+        done = terminated | truncated
+        # 2. store, with the true final observation of an episode that ended (not the reset one)
+        real_next = next_obs.copy()
+        if "final_obs" in infos:
+            for i in np.flatnonzero(infos["_final_obs"]):
+                real_next[i] = infos["final_obs"][i]
+        agent.buffer.add(obs, real_next, actions, rewards, terminated)
+        obs = next_obs
+        returns += rewards
+        lengths += 1
+        agent.step += n_envs
+        rounds += 1
+        # 3. learn
+        if agent.step >= cfg.learning_starts and rounds % cfg.train_freq == 0:
+            for _ in range(cfg.gradient_steps):
+                loss, q_mean = agent.update()
+                losses.append(loss)
+                qs.append(q_mean)
+            if cfg.target_update == "polyak":
+                agent.update_target()
+        if cfg.target_update == "hard" and agent.step // cfg.target_update_interval != (agent.step - n_envs) // cfg.target_update_interval:
+            agent.update_target()
+        # 4. log finished episodes
+        for i, info in finished_episodes(infos, done):
+            agent.episodes += 1
+            metrics = info.get("metrics", {})
+            log = EpisodeLog(
+                step=agent.step,
+                episode=agent.episodes,
+                ret=float(returns[i]),
+                collision=int(metrics.get("collision", info.get("collision", 0))),
+                length=int(lengths[i]),
+                epsilon=agent.epsilon,
+                loss=float(np.mean(losses)) if losses else math.nan,
+                q_mean=float(np.mean(qs)) if qs else math.nan,
+                metrics=metrics,
+            )
+            losses, qs = [], []
+            returns[i], lengths[i] = 0.0, 0
+            if on_episode:
+                on_episode(log)
+        if progress:
+            progress(n_envs)
+        if checkpoint_path and cfg.checkpoint_interval and agent.step - last_checkpoint >= cfg.checkpoint_interval:
+            agent.save(checkpoint_path)
+            last_checkpoint = agent.step
+    if checkpoint_path:
+        agent.save(checkpoint_path)
+    return agent
+
+
+def make_vector_env(env_fns: list[Callable[[], gym.Env]], asynchronous: bool = False) -> gym.vector.VectorEnv:
+    """A vector env with SAME_STEP autoreset; use ``asynchronous=True`` (subprocesses) for libsumo."""
+    kwargs = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+    if asynchronous:
+        return gym.vector.AsyncVectorEnv(env_fns, context="spawn", **kwargs)
+    return gym.vector.SyncVectorEnv(env_fns, **kwargs)
+
+
+def timed_updates(agent: DQNAgent, n: int) -> float:
+    """Gradient updates per second over `n` updates (the buffer must hold a batch)."""
+    start = time.perf_counter()
+    for _ in range(n):
+        agent.update()
+    return n / (time.perf_counter() - start)

@@ -1,0 +1,107 @@
+"""Tabular Q-learning with the SVO reward (the seed paper's third method).
+
+Discretisation of the shared observation (bins configurable):
+  ego speed                  ``speed_bins`` equal bins over [0, speed_scale]
+  distance to the crosswalk  ``distance_bins`` equal bins of the near-edge distance over [-10, distance_scale] m
+  nearest pedestrian         its lateral offset (``lateral_bins`` over [-lateral_scale/2, lateral_scale/2]),
+                             its time to arrival (``tta_bins`` over [0, time_scale]) and its in-crosswalk flag,
+                             or one extra "no pedestrian" state
+The state index is the mixed-radix number of these bins. ``visits`` counts
+state-action visits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hcdqn.interface import EGO_FEATURES
+
+
+@dataclass
+class QLearningConfig:
+    total_steps: int = 30_000
+    learning_rate: float = 0.1
+    gamma: float = 0.99
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    exploration_fraction: float = 0.5
+    speed_bins: int = 6
+    distance_bins: int = 8
+    lateral_bins: int = 5
+    tta_bins: int = 5
+    seed: int = 0
+
+
+class TabularQAgent:
+    def __init__(self, config: dict, n_actions: int, cfg: QLearningConfig) -> None:
+        self.cfg, self.n_actions = cfg, n_actions
+        obs = config["observation"]
+        self.speed_scale, self.d_scale = obs["speed_scale_mps"], obs["distance_scale_m"]
+        self.lat_scale, self.t_scale = obs["lateral_scale_m"], obs["time_scale_s"]
+        self.ped_states = cfg.lateral_bins * cfg.tta_bins * 2 + 1
+        self.n_states = cfg.speed_bins * cfg.distance_bins * self.ped_states
+        self.q = np.zeros((self.n_states, n_actions))
+        self.visits = np.zeros((self.n_states, n_actions), dtype=np.int64)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.step = 0
+
+    @staticmethod
+    def _bin(x: float, low: float, high: float, n: int) -> int:
+        return int(min(n - 1, max(0, math.floor((x - low) / (high - low) * n))))
+
+    def state(self, obs: np.ndarray) -> int:
+        cfg = self.cfg
+        speed = self._bin(obs[0] * self.speed_scale, 0.0, self.speed_scale, cfg.speed_bins)
+        dist = self._bin(obs[2] * self.d_scale, -10.0, self.d_scale, cfg.distance_bins)
+        f = obs[EGO_FEATURES : EGO_FEATURES + 9]
+        if f[0] < 0.5:
+            ped = self.ped_states - 1
+        else:
+            lat = self._bin(f[2] * self.lat_scale, -self.lat_scale / 2, self.lat_scale / 2, cfg.lateral_bins)
+            tta = self._bin(f[8] * self.t_scale, 0.0, self.t_scale, cfg.tta_bins)
+            ped = (lat * cfg.tta_bins + tta) * 2 + int(f[7] > 0.5)
+        return (speed * cfg.distance_bins + dist) * self.ped_states + ped
+
+    @property
+    def epsilon(self) -> float:
+        cfg = self.cfg
+        frac = min(1.0, self.step / max(1.0, cfg.exploration_fraction * cfg.total_steps))
+        return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+    def act(self, obs: np.ndarray, epsilon: float = 0.0):
+        obs = np.asarray(obs)
+        if obs.ndim > 1:
+            return np.array([self.act(o, epsilon) for o in obs])
+        if epsilon > 0 and self.rng.random() < epsilon:
+            return int(self.rng.integers(self.n_actions))
+        row = self.q[self.state(obs)]
+        return int(self.rng.choice(np.flatnonzero(row == row.max())))
+
+    def learn(self, obs, action: int, reward: float, next_obs, terminated: bool) -> None:
+        s, s2 = self.state(obs), self.state(next_obs)
+        target = reward + (0.0 if terminated else self.cfg.gamma * self.q[s2].max())
+        self.q[s, action] += self.cfg.learning_rate * (target - self.q[s, action])
+        self.visits[s, action] += 1
+
+
+def train_qlearning(env, config: dict, cfg: QLearningConfig, on_episode=None) -> TabularQAgent:
+    """Train on a single env. `on_episode(step, episode, return, length, epsilon, info)` logs."""
+    agent = TabularQAgent(config, int(env.action_space.n), cfg)
+    obs, _ = env.reset(seed=cfg.seed)
+    ret, length, episode = 0.0, 0, 0
+    while agent.step < cfg.total_steps:
+        action = agent.act(obs, agent.epsilon)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.learn(obs, action, reward, next_obs, terminated)
+        agent.step += 1
+        ret, length, obs = ret + reward, length + 1, next_obs
+        if terminated or truncated:
+            episode += 1
+            if on_episode:
+                on_episode(agent.step, episode, ret, length, agent.epsilon, info)
+            obs, _ = env.reset()
+            ret, length = 0.0, 0
+    return agent

@@ -1,0 +1,364 @@
+"""``crosswalk-v0``: a highway-env scene with a zebra crossing and moving pedestrians.
+
+A straight two-lane urban road along +x (the ego's lane at y = 0, the oncoming
+lane at y = -lane_width; highway-env's y axis points down, so the ego's left is
+-y). Pedestrians arrive at either curb at the crosswalk, accept or reject the
+gap to the car (``hcdqn.pedestrian_model``), hesitate, and cross. The ego is
+controlled longitudinally only: each action of the shared ``Discrete`` space is
+an acceleration, and the speed is clamped to [0, speed limit].
+
+Configure it like any highway-env env::
+
+    gym.make("crosswalk-v0", config={"pedestrians": {"count": [2, 2]}, "svo": {"angle_deg": 0}})
+    gym.make("crosswalk-v0", scenario="scenarios/crosswalk.toml")
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pygame
+from gymnasium import spaces
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.envs.common.action import ActionType
+from highway_env.envs.common.graphics import EnvViewer
+from highway_env.envs.common.observation import ObservationType
+from highway_env.road.graphics import RoadGraphics, RoadObjectGraphics
+from highway_env.road.lane import LineType, StraightLane
+from highway_env.road.road import Road, RoadNetwork
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import RoadObject
+
+from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
+from hcdqn.pedestrian_model import (
+    HESITATION_TTA_S,
+    PedestrianSpec,
+    accepts_gap,
+    draw_pedestrians,
+    scripted_pedestrians,
+    time_to_arrival,
+)
+from hcdqn.scenario import load_scenario, resolve_config, speed_limit_mps
+from hcdqn.task import CrossingTask
+
+CURB_OFFSET_M = 0.6  # where pedestrians wait, beyond the curb
+SIDEWALK_M = 2.5
+PEDESTRIAN_COLOR = (255, 140, 0)
+ZEBRA_COLOR = (255, 255, 255)
+SIDEWALK_COLOR = (150, 150, 150)
+
+# highway-env keys the crosswalk keeps, for rendering and its viewer
+HIGHWAY_KEYS = {
+    "screen_width": 800,
+    "screen_height": 200,
+    "centering_position": [0.3, 0.5],
+    "scaling": 5.0,
+    "show_trajectories": False,
+    "render_agent": True,
+    "offscreen_rendering": None,
+    "manual_control": False,
+    "real_time_rendering": False,
+    "neighbour_vehicles_connected_lanes": False,
+    "other_vehicles_type": "highway_env.vehicle.behavior.IDMVehicle",
+}
+
+
+class EgoVehicle(Vehicle):
+    """Longitudinal-only ego: follows its straight lane; speed clamped to [0, v_max]."""
+
+    def __init__(self, road, position, speed: float, length: float, width: float, v_max: float) -> None:
+        self.LENGTH, self.WIDTH = length, width
+        super().__init__(road, position, heading=0.0, speed=speed)
+        self.v_max = v_max
+        self.accel_command = 0.0
+        self.accel = 0.0
+
+    def act(self, action=None) -> None:
+        if action is not None:
+            self.accel_command = float(action)
+
+    def step(self, dt: float) -> None:
+        new_speed = min(self.v_max, max(0.0, self.speed + self.accel_command * dt))
+        self.accel = (new_speed - self.speed) / dt
+        self.speed = new_speed
+        self.position[0] += self.speed * dt  # semi-implicit Euler, as SUMO's default
+        self.impact = None  # a collision is an actual overlap (``crashed``), not a predicted one
+
+
+class Pedestrian(RoadObject):
+    """A pedestrian: waits at the curb, accepts a gap, may hesitate, crosses, leaves."""
+
+    LENGTH = 0.5
+    WIDTH = 0.5
+
+    def __init__(self, road: CrosswalkRoad, spec: PedestrianSpec, y_start: float, y_end: float) -> None:
+        heading = math.pi / 2 if y_end > y_start else -math.pi / 2
+        super().__init__(road, [spec.crossing_s, y_start], heading=heading, speed=0.0)
+        self.spec = spec
+        self.y_end = y_end
+        self.state = WAITING
+        self.wait_time_s = 0.0
+        self.hesitation_left = spec.hesitation_s
+        self.solid = True
+
+    def step(self, dt: float, ego: EgoVehicle, config: dict) -> None:
+        gap = self.spec.crossing_s - (ego.position[0] + ego.LENGTH / 2)
+        if self.state == WAITING:
+            if accepts_gap(self.spec, gap, ego.speed, ego.LENGTH, config):
+                self.state = CROSSING
+            else:
+                self.wait_time_s += dt
+                return
+        if self.state == DONE:  # walks away along the sidewalk
+            self.position[0] += self.speed * math.cos(self.heading) * dt
+            return
+        self.speed = self.spec.speed_mps
+        if self.hesitation_left > 0 and time_to_arrival(gap, ego.speed) < HESITATION_TTA_S:
+            self.hesitation_left -= dt
+            self.speed = 0.0
+        direction = 1.0 if self.y_end > self.position[1] else -1.0
+        self.position[1] += direction * self.speed * dt
+        if (self.y_end - self.position[1]) * direction <= 0.0:
+            self.position[1] = self.y_end
+            self.state = DONE
+            self.heading = 0.0 if self.spec.exit_dir > 0 else math.pi
+        self.lane_index = self.road.lane_at(self.position[1])
+
+    def handle_collisions(self, other: RoadObject, dt: float = 0) -> None:
+        if not isinstance(other, Pedestrian):
+            super().handle_collisions(other, dt)
+
+
+class CrosswalkRoad(Road):
+    """A road whose pedestrians arrive, decide and walk each simulation step."""
+
+    def __init__(self, network, config: dict, specs: list[PedestrianSpec], np_random, record_history=False) -> None:
+        super().__init__(network=network, np_random=np_random, record_history=record_history)
+        self.config = config
+        self.lane_width = config["road"]["lane_width_m"]
+        self.pending = sorted(specs, key=lambda s: (s.arrival_s, s.id))
+        self.pedestrians: list[Pedestrian] = []
+        self.time = 0.0
+
+    def lane_at(self, y: float):
+        return ("a", "b", 0) if y > -self.lane_width / 2 else ("b", "a", 0)
+
+    def curbs(self) -> tuple[float, float]:
+        """y of the right and the left waiting positions."""
+        w = self.lane_width
+        return w / 2 + CURB_OFFSET_M, -1.5 * w - CURB_OFFSET_M
+
+    def step(self, dt: float) -> None:
+        ego = self.vehicles[0]
+        while self.pending and self.pending[0].arrival_s <= self.time + 1e-9:
+            spec = self.pending.pop(0)
+            right, left = self.curbs()
+            start, end = (right, left) if spec.side > 0 else (left, right)
+            ped = Pedestrian(self, spec, start, end)
+            self.pedestrians.append(ped)
+            self.objects.append(ped)
+        for ped in self.pedestrians:
+            ped.step(dt, ego, self.config)
+        super().step(dt)
+        self.time += dt
+
+
+class SnapshotObservation(ObservationType):
+    """The shared interface's observation, built from a snapshot of the scene."""
+
+    def space(self) -> spaces.Space:
+        return self.env.task.observation_space
+
+    def observe(self) -> np.ndarray:
+        self.env.last_snapshot = self.env.read_snapshot()
+        return self.env.task.observe(self.env.last_snapshot)
+
+
+class LongitudinalAction(ActionType):
+    """Discrete accelerations [m/s^2] from ``action.accelerations_mps2``."""
+
+    def space(self) -> spaces.Space:
+        return self.env.task.action_space
+
+    @property
+    def vehicle_class(self):
+        return EgoVehicle
+
+    def act(self, action) -> None:
+        self.controlled_vehicle.act(self.env.task.acceleration(action))
+
+    def get_available_actions(self) -> list[int]:
+        return list(range(self.env.task.action_space.n))
+
+
+class CrosswalkViewer(EnvViewer):
+    """highway-env's viewer, plus sidewalks, the zebra stripes and the pedestrians."""
+
+    def display(self) -> None:
+        if not self.enabled:
+            return
+        env, surface = self.env, self.sim_surface
+        surface.move_display_window_to(self.window_position())
+        RoadGraphics.display(env.road, surface)
+        draw_crosswalk(env, surface)
+        for obj in env.road.objects:
+            if not isinstance(obj, Pedestrian):
+                RoadObjectGraphics.display(obj, surface, offscreen=self.offscreen)
+        RoadGraphics.display_traffic(env.road, surface, env.config["simulation_frequency"], self.offscreen)
+        for ped in env.road.pedestrians:
+            color = RoadObjectGraphics.RED if ped.crashed else PEDESTRIAN_COLOR
+            pygame.draw.circle(surface, color, surface.vec2pix(ped.position), max(2, surface.pix(0.4)))
+        if not self.offscreen:
+            self.screen.blit(surface, (0, 0))
+            if env.config["real_time_rendering"]:
+                self.clock.tick(env.config["simulation_frequency"])
+            pygame.display.flip()
+
+
+def draw_crosswalk(env: CrosswalkEnv, surface) -> None:
+    w, length = env.config["road"]["lane_width_m"], env.config["road"]["length_m"]
+    centre, width = env.config["crosswalk"]["position_m"], env.config["crosswalk"]["width_m"]
+    for y0 in (w / 2, -1.5 * w - SIDEWALK_M):
+        x, y = surface.pos2pix(0.0, y0)
+        pygame.draw.rect(surface, SIDEWALK_COLOR, (x, y, surface.pix(length), surface.pix(SIDEWALK_M)))
+    stripe = 0.5
+    y = -1.5 * w + stripe / 2
+    while y + stripe <= w / 2:
+        x0, y0 = surface.pos2pix(centre - width / 2, y)
+        pygame.draw.rect(surface, ZEBRA_COLOR, (x0, y0, surface.pix(width), max(1, surface.pix(stripe))))
+        y += 2 * stripe
+
+
+class CrosswalkEnv(AbstractEnv):
+    """The crosswalk scenario. ``config`` follows ``hcdqn.scenario.SCHEMA`` plus highway-env's rendering keys."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: dict | None = None, render_mode: str | None = None, scenario: str | None = None) -> None:
+        self._scenario = scenario
+        self._scene_options: dict = {}
+        self.task: CrossingTask | None = None
+        self.last_snapshot: Snapshot | None = None
+        self._outcome = None
+        super().__init__(config, render_mode)
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return resolve_config(extra_keys=HIGHWAY_KEYS)
+
+    def configure(self, config: dict | None) -> None:
+        if getattr(self, "_scenario", None) is not None and not getattr(self, "_scenario_loaded", False):
+            self.config = load_scenario(self._scenario, extra_keys=HIGHWAY_KEYS)
+            self._scenario_loaded = True
+        self.config = resolve_config(config, base=self.config, extra_keys=HIGHWAY_KEYS)
+        if self.config["offscreen_rendering"] is None:
+            self.config["offscreen_rendering"] = self.render_mode != "human"
+        self.task = CrossingTask(self.config)
+
+    def define_spaces(self) -> None:
+        self.observation_type = SnapshotObservation(self)
+        self.action_type = LongitudinalAction(self)
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # -- scene ---------------------------------------------------------------
+    def _reset(self) -> None:
+        self.task = CrossingTask(self.config)
+        self._outcome = None
+        cfg = self.config
+        w, length = cfg["road"]["lane_width_m"], cfg["road"]["length_m"]
+        v_max = speed_limit_mps(cfg)
+        net = RoadNetwork()
+        c, s, n = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
+        net.add_lane("a", "b", StraightLane([0.0, 0.0], [length, 0.0], width=w, line_types=(s, c), speed_limit=v_max))
+        net.add_lane("b", "a", StraightLane([length, -w], [0.0, -w], width=w, line_types=(n, c), speed_limit=v_max))
+        specs = draw_pedestrians(self.np_random, cfg)
+        if "pedestrians" in self._scene_options:
+            specs = scripted_pedestrians(self._scene_options["pedestrians"])
+        self.road = CrosswalkRoad(net, cfg, specs, self.np_random, record_history=cfg["show_trajectories"])
+        ego_cfg = cfg["ego"]
+        speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
+        speed = float(self._scene_options.get("ego_speed", speed))
+        x = ego_cfg["start_m"] - ego_cfg["length_m"] / 2
+        ego = EgoVehicle(self.road, [x, 0.0], speed, ego_cfg["length_m"], ego_cfg["width_m"], v_max)
+        self.road.vehicles.append(ego)
+        self.vehicle = ego
+        self._add_oncoming_traffic(cfg["traffic"]["oncoming_vehicles"], length, v_max)
+
+    def _add_oncoming_traffic(self, count: int, length: float, v_max: float) -> None:
+        if count == 0:
+            return
+        lane = self.road.network.get_lane(("b", "a", 0))
+        spacing = length / count
+        for i in range(count):
+            longitudinal = i * spacing + float(self.np_random.uniform(0, 0.5 * spacing))
+            speed = float(self.np_random.uniform(0.6, 1.0)) * v_max
+            vehicle = IDMVehicle(self.road, lane.position(longitudinal, 0.0), lane.heading_at(longitudinal), speed)
+            vehicle.target_speed = speed
+            self.road.vehicles.append(vehicle)
+
+    def read_snapshot(self) -> Snapshot:
+        ego = self.vehicle
+        front = float(ego.position[0] + ego.LENGTH / 2)
+        lat_ego = -float(ego.position[1])
+        pedestrians = [
+            PedestrianState(
+                id=p.spec.id,
+                lon=float(p.position[0]) - front,
+                lat=-float(p.position[1]) - lat_ego,
+                v_lon=p.speed * math.cos(p.heading),
+                v_lat=-p.speed * math.sin(p.heading),
+                heading_rel=-p.heading - ego.heading,
+                state=p.state,
+                wait_time_s=p.wait_time_s,
+            )
+            for p in self.road.pedestrians
+        ]
+        centre, width = self.config["crosswalk"]["position_m"], self.config["crosswalk"]["width_m"]
+        return Snapshot(
+            time_s=round(self.road.time, 9),
+            ego=EgoState(front, float(ego.speed), ego.accel, float(ego.heading), ego.LENGTH, ego.WIDTH),
+            pedestrians=pedestrians,
+            crosswalks=[(centre - width / 2, centre + width / 2)],
+            route_length=self.config["road"]["length_m"],
+            collision=any(p.crashed for p in self.road.pedestrians),
+        )
+
+    # -- highway-env hooks ----------------------------------------------------
+    def _reward(self, action) -> float:
+        self._outcome = self.task.transition(self.last_snapshot)
+        return self._outcome.reward
+
+    def _rewards(self, action) -> dict[str, float]:
+        info = self._outcome.info if self._outcome else {"r_ego": 0.0, "r_ped": 0.0}
+        return {"r_ego": info["r_ego"], "r_ped": info["r_ped"]}
+
+    def _is_terminated(self) -> bool:
+        return self._outcome.terminated
+
+    def _is_truncated(self) -> bool:
+        return self._outcome.truncated
+
+    def _info(self, obs, action=None) -> dict:
+        info = self.task.begin(self.last_snapshot) if self._outcome is None else self._outcome.info
+        info["crashed"] = bool(self.vehicle.crashed)
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Options: ``config`` (as highway-env), ``pedestrians`` (PedestrianSpecs or dicts, replacing the
+        drawn ones) and ``ego_speed`` [m/s], for scripted scenes."""
+        self._scene_options = {k: v for k, v in (options or {}).items() if k in ("pedestrians", "ego_speed")}
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):
+        self.task.acceleration(action)  # a one-line error for an invalid action
+        if self.task.done:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        return super().step(action)
+
+    def render(self):
+        if self.render_mode is not None and self.viewer is None:
+            self.viewer = CrosswalkViewer(self)
+        return super().render()

@@ -1,0 +1,111 @@
+"""Pedestrian behaviour parameters, drawn the same way for every backend.
+
+Each pedestrian has a type (its own social orientation) that sets its critical
+gap and hesitation; its walking speed is drawn per pedestrian from a clipped
+normal. Gap acceptance: a pedestrian at the curb steps off only once the car's
+time to arrival at its crossing line is at least its critical gap (or the car
+stands still, or has passed). With ``safe_step_off`` it also never steps out in
+front of a car that could not stop before its line braking at
+``safe_decel_mps2`` after a ``REACTION_S`` delay, plus ``STOP_MARGIN_M``. This
+spawn rule is what makes every default episode solvable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hcdqn.scenario import PEDESTRIAN_TYPES
+
+# critical gap [s] mean and sd, chance of hesitating, its duration range [s], speed factor
+TYPE_PARAMS = {
+    "cautious": {"gap_mean": 5.0, "gap_sd": 1.0, "hesitation_prob": 0.6, "hesitation_s": (0.5, 1.5), "speed_factor": 0.9},
+    "average": {"gap_mean": 3.5, "gap_sd": 0.8, "hesitation_prob": 0.3, "hesitation_s": (0.3, 1.0), "speed_factor": 1.0},
+    "distracted": {"gap_mean": 1.5, "gap_sd": 0.5, "hesitation_prob": 0.05, "hesitation_s": (0.2, 0.5), "speed_factor": 1.1},
+}
+REACTION_S = 0.4
+STOP_MARGIN_M = 1.0
+HESITATION_TTA_S = 3.0  # a pedestrian may hesitate when the car is closer than this in time
+
+
+@dataclass(frozen=True)
+class PedestrianSpec:
+    id: str
+    kind: str
+    arrival_s: float
+    side: int  # +1 starts on the ego's right curb, -1 on its left
+    speed_mps: float
+    critical_gap_s: float
+    hesitation_s: float  # 0 if this pedestrian never hesitates
+    crossing_s: float  # route coordinate of its crossing line [m]
+    jaywalker: bool
+    exit_dir: int = -1  # after crossing, walks along the sidewalk in this direction of the route
+
+
+def draw_pedestrians(rng: np.random.Generator, config: dict) -> list[PedestrianSpec]:
+    cfg = config["pedestrians"]
+    low, high = (int(x) for x in cfg["count"])
+    count = int(rng.integers(low, high + 1))
+    mix = cfg["type_mix"]
+    kinds = [k for k in PEDESTRIAN_TYPES if mix.get(k, 0.0) > 0]
+    probs = np.array([mix[k] for k in kinds]) / sum(mix[k] for k in kinds)
+    centre, width = config["crosswalk"]["position_m"], config["crosswalk"]["width_m"]
+    specs = []
+    for i in range(count):
+        kind = kinds[int(rng.choice(len(kinds), p=probs))]
+        params = TYPE_PARAMS[kind]
+        speed = float(np.clip(rng.normal(cfg["speed_mean_mps"], cfg["speed_sd_mps"]), *cfg["speed_range_mps"]))
+        speed *= params["speed_factor"]
+        gap = max(0.5, float(rng.normal(params["gap_mean"], params["gap_sd"])))
+        hesitates = cfg["hesitation"] and rng.random() < params["hesitation_prob"]
+        hesitation = float(rng.uniform(*params["hesitation_s"])) if hesitates else 0.0
+        jaywalker = bool(rng.random() < cfg["jaywalker_fraction"])
+        if jaywalker:
+            offset = float(rng.uniform(*cfg["jaywalk_offset_m"])) * (1 if rng.random() < 0.5 else -1)
+            line = float(np.clip(centre + offset, 1.0, config["road"]["length_m"] - 1.0))
+        else:
+            line = centre + float(rng.uniform(-0.35, 0.35)) * width
+        specs.append(
+            PedestrianSpec(
+                id=f"ped{i}",
+                kind=kind,
+                arrival_s=float(rng.uniform(*cfg["arrival_window_s"])),
+                side=1 if rng.random() < 0.5 else -1,
+                speed_mps=speed,
+                critical_gap_s=gap,
+                hesitation_s=hesitation,
+                crossing_s=line,
+                jaywalker=jaywalker,
+                exit_dir=1 if rng.random() < 0.5 else -1,
+            )
+        )
+    return specs
+
+
+def scripted_pedestrians(items) -> list[PedestrianSpec]:
+    """PedestrianSpecs from specs or dicts (reset option ``pedestrians``)."""
+    return [item if isinstance(item, PedestrianSpec) else PedestrianSpec(**item) for item in items]
+
+
+def stopping_distance(speed: float, decel: float) -> float:
+    return speed * REACTION_S + speed * speed / (2.0 * decel) + STOP_MARGIN_M
+
+
+def accepts_gap(spec: PedestrianSpec, gap_to_line_m: float, ego_speed: float, ego_length: float, config: dict) -> bool:
+    """Whether a pedestrian at the curb steps off now, given the car's bumper `gap_to_line_m` before its line."""
+    if gap_to_line_m < -ego_length:
+        return True  # the car has passed
+    if gap_to_line_m <= 0.0:
+        return False  # the car is over the line
+    if ego_speed < 0.1:
+        return True  # the car is standing and yields
+    if gap_to_line_m / ego_speed < spec.critical_gap_s:
+        return False
+    cfg = config["pedestrians"]
+    return not cfg["safe_step_off"] or gap_to_line_m >= stopping_distance(ego_speed, cfg["safe_decel_mps2"])
+
+
+def time_to_arrival(gap_to_line_m: float, ego_speed: float) -> float:
+    return gap_to_line_m / ego_speed if gap_to_line_m > 0 and ego_speed > 1e-3 else math.inf

@@ -1,0 +1,92 @@
+"""The crossing task shared by every backend: snapshot in; observation, reward,
+termination, ``info`` and episode metrics out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hcdqn.errors import ConfigError
+from hcdqn.interface import Snapshot, action_space, build_observation, observation_space
+from hcdqn.metrics import EpisodeMetrics
+from hcdqn.reward import compute_reward
+from hcdqn.risk import RiskParams
+
+INFO_KEYS = ("r_ego", "r_ped", "risk", "collision", "success", "time_s", "speed", "s")
+
+
+@dataclass(slots=True)
+class Outcome:
+    reward: float
+    terminated: bool
+    truncated: bool
+    info: dict
+
+
+class CrossingTask:
+    """One episode's bookkeeping. ``info`` of the final step carries ``metrics``."""
+
+    def __init__(self, config: dict) -> None:
+        self.config = config
+        self.accelerations = config["action"]["accelerations_mps2"]
+        self.observation_space = observation_space(config)
+        self.action_space = action_space(config)
+        self.risk_params = RiskParams.from_config(config)
+        self.dt = 1.0 / config["policy_frequency"]
+        self.previous: Snapshot | None = None
+        self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)
+        self.done = False
+
+    def acceleration(self, action) -> float:
+        """The acceleration [m/s^2] of a discrete action, with a one-line error for a bad one."""
+        n = len(self.accelerations)
+        if isinstance(action, np.ndarray) and action.shape == ():
+            action = action.item()
+        if not isinstance(action, (int, np.integer)) or isinstance(action, bool) or not 0 <= action < n:
+            raise ConfigError(f"action = {action!r} is invalid; allowed: an integer in [0, {n - 1}]")
+        return self.accelerations[int(action)]
+
+    def observe(self, snapshot: Snapshot) -> np.ndarray:
+        return build_observation(snapshot, self.config)
+
+    def begin(self, snapshot: Snapshot) -> dict:
+        """Start an episode at `snapshot`; returns the reset ``info``."""
+        self.previous = snapshot
+        self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)
+        self.metrics.update(snapshot)
+        self.done = False
+        return self._info(snapshot, 0.0, 0.0, 0.0, False)
+
+    def transition(self, snapshot: Snapshot) -> Outcome:
+        success = snapshot.ego.s >= snapshot.route_length and not snapshot.collision
+        terms = compute_reward(self.previous, snapshot, success, self.config, self.risk_params, self.dt)
+        self.previous = snapshot
+        self.metrics.update(snapshot, terms.reward, terms.risk)
+        terminated = success or snapshot.collision
+        truncated = not terminated and snapshot.time_s >= self.config["duration_s"] - 1e-9
+        info = self._info(snapshot, terms.r_ego, terms.r_ped, terms.risk, success)
+        if terminated or truncated:
+            info["metrics"] = self.metrics.result(success)
+            self.done = True
+        return Outcome(terms.reward, terminated, truncated, info)
+
+    def reset(self, snapshot: Snapshot) -> tuple[np.ndarray, dict]:
+        return self.observe(snapshot), self.begin(snapshot)
+
+    def step(self, snapshot: Snapshot) -> tuple[np.ndarray, float, bool, bool, dict]:
+        out = self.transition(snapshot)
+        return self.observe(snapshot), out.reward, out.terminated, out.truncated, out.info
+
+    @staticmethod
+    def _info(snap: Snapshot, r_ego: float, r_ped: float, risk: float, success: bool) -> dict:
+        return {
+            "r_ego": r_ego,
+            "r_ped": r_ped,
+            "risk": risk,
+            "collision": snap.collision,
+            "success": success,
+            "time_s": snap.time_s,
+            "speed": snap.ego.speed,
+            "s": snap.ego.s,
+        }

@@ -18,7 +18,7 @@ Observation (float32, every entry in [-1, 1]; values are clipped)
 index        field                   scale
 0            ego speed               / observation.speed_scale_mps (20 m/s)
 1            ego acceleration        / observation.accel_scale_mps2 (8 m/s^2)
-2            next crosswalk near edge minus s   / distance_scale_m (100 m); 1 if none is left
+2            next crosswalk near edge minus s   / distance_scale_m (150 m); 1 if none is left
 3            next crosswalk far edge minus s    / distance_scale_m; 1 if none is left
 then, for each of the K nearest pedestrians (by distance to the bumper; absent ones all 0):
 4 + 9k + 0   presence                1 or 0

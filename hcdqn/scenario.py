@@ -99,7 +99,7 @@ SCHEMA: dict[str, Any] = {
     },
     "observation": {
         "pedestrians": Field(4, "int", 1, 32, help="K, the number of nearest pedestrians observed"),
-        "distance_scale_m": Field(100.0, "float", 1.0, 1000.0),
+        "distance_scale_m": Field(150.0, "float", 1.0, 1000.0),
         "lateral_scale_m": Field(10.0, "float", 1.0, 100.0),
         "speed_scale_mps": Field(20.0, "float", 1.0, 100.0),
         "accel_scale_mps2": Field(8.0, "float", 1.0, 50.0),

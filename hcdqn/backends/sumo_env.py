@@ -1,0 +1,429 @@
+"""SUMO backend on libsumo: ``sumo-crosswalk-v0`` and ``sumo-intersection-v0``.
+
+Same observation space, action space, ``info`` keys and metrics as
+``crosswalk-v0``: each policy step reads libsumo into a ``Snapshot`` and hands it
+to the shared ``CrossingTask``.
+
+Pedestrians come from ``hcdqn.pedestrian_model`` (the highway backend's draws),
+each added with the env's RNG as ``person.add`` + a waiting stage at the curb +
+a walking stage over the crossing. Mapping onto SUMO:
+
+* walking speed           -> ``person.setSpeed`` (the person's maximum walking speed)
+* critical gap, safe step-off -> hcdqn ends the waiting stage (``person.removeStage``) when
+                             ``accepts_gap`` says so, exactly as on the highway backend
+* hesitation              -> the person's speed is set to 0.05 m/s for its hesitation time
+* type                    -> also sets ``jmIgnoreFoeProb`` (distracted: 0.5, others 0), so a
+                             distracted pedestrian may walk on although a car is on the crossing
+* the native driver's ``jmCrossingGap`` (1 m) is how close a pedestrian may be before
+  SUMO's own driver (``driver = "native"``) drives over the crossing.
+Jaywalkers are not supported (SUMO pedestrians cross on crossings only).
+
+libsumo runs one simulation per process: a second env in the same process raises
+``RuntimeError``; use subprocess workers (gymnasium ``AsyncVectorEnv``).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from hcdqn.errors import ConfigError, require_extra
+from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
+from hcdqn.path import RoutePath
+from hcdqn.pedestrian_model import HESITATION_TTA_S, accepts_gap, draw_pedestrians, scripted_pedestrians, time_to_arrival
+from hcdqn.scenario import load_scenario, resolve_config, speed_limit_mps
+from hcdqn.task import CrossingTask
+
+NET_DIR = Path(__file__).resolve().parent.parent.parent / "sumo_nets"
+ROUTES = {
+    "crosswalk": {"straight": ["WC", "CE"]},
+    "intersection": {"straight": ["WC", "CE"], "left": ["WC", "CN"], "right": ["WC", "CS"]},
+}
+BACKGROUND_ROUTES = {
+    "crosswalk": [["EC", "CW"]],
+    "intersection": [["EC", "CW"], ["NC", "CS"], ["SC", "CN"], ["EC", "CS"], ["NC", "CE"], ["SC", "CW"]],
+}
+EGO_ID, EGO_TYPE, EGO_ROUTE = "ego", "hcdqn_ego", "hcdqn_ego_route"
+IGNORE_FOE_PROB = {"cautious": 0.0, "average": 0.0, "distracted": 0.5}
+HESITATION_SPEED = 0.05
+ARRIVAL_OFFSET_M = 15.0  # pedestrians walk on this far along the far sidewalk
+
+_active_env: SumoEnv | None = None  # libsumo runs one simulation per process
+
+
+def network_file(net: str) -> Path:
+    """A network name in ``sumo_nets/`` (``crosswalk``) or a path to a .net.xml."""
+    path = Path(net)
+    if path.suffix != ".xml":
+        path = NET_DIR / net / f"{net}.net.xml"
+    if not path.is_file():
+        names = ", ".join(sorted(p.name for p in NET_DIR.iterdir() if p.is_dir()))
+        raise ConfigError(f"sumo.net = {net!r}: network file {path} not found; allowed: one of {names} or a .net.xml path")
+    return path
+
+
+def crossing_edges(net_file: Path) -> dict[str, list[str]]:
+    """Crossing edge id -> the edges it spans, from the network file."""
+    root = ET.parse(net_file).getroot()
+    return {e.get("id"): e.get("crossingEdges", "").split() for e in root.iter("edge") if e.get("function") == "crossing"}
+
+
+class SumoEnv(gym.Env):
+    """A crossing scene in SUMO under the shared interface."""
+
+    metadata = {"render_modes": []}
+    default_net = "crosswalk"
+    default_scenario: str | None = None
+
+    def __init__(self, config: dict | None = None, scenario: str | None = None, render_mode: str | None = None) -> None:
+        global _active_env
+        if render_mode is not None:
+            raise ConfigError(f"render_mode = {render_mode!r} is invalid for SUMO envs; allowed: None (use sumo.gui = true)")
+        base = load_scenario(scenario or self.default_scenario, {"sumo": {"net": self.default_net}})
+        self.config = resolve_config(config, base=base)
+        self._check_config()
+        if _active_env is not None and _active_env is not self:
+            raise RuntimeError(
+                "a libsumo simulation is already running in this process (libsumo runs one per process and a second "
+                "start would silently replace it); close the other env or use subprocess workers (AsyncVectorEnv)"
+            )
+        sumo = self.config["sumo"]
+        self.net_file = network_file(sumo["net"])
+        self.net_name = self.net_file.stem.replace(".net", "")
+        self.crossed_edges = crossing_edges(self.net_file)
+        if self.net_name not in ROUTES and sumo["route"] != "straight":
+            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {self.net_file}; allowed: straight")
+        self.route_edges = ROUTES.get(self.net_name, ROUTES["crosswalk"])
+        if sumo["route"] not in self.route_edges:
+            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {self.net_name}; allowed: {', '.join(self.route_edges)}")
+        self.route_edges = self.route_edges[sumo["route"]]
+        self.step_length = sumo["step_length_s"]
+        self.substeps = round(1.0 / (self.config["policy_frequency"] * self.step_length))
+        self.task = CrossingTask(self.config)
+        self.observation_space = self.task.observation_space
+        self.action_space = self.task.action_space
+        self.v_max = speed_limit_mps(self.config)
+        if sumo["gui"]:
+            self.sim = require_extra("traci", "sumo")
+            if shutil.which("sumo-gui") is None:
+                raise ConfigError("sumo.gui = true needs sumo-gui on PATH; install it with: pip install 'hcdqn[sumo]'")
+        else:
+            import libsumo
+
+            self.sim = libsumo
+        self._started = False
+        self._pending_options: dict = {}
+        _active_env = self
+
+    def _check_config(self) -> None:
+        cfg = self.config
+        step = cfg["sumo"]["step_length_s"]
+        n = 1.0 / (cfg["policy_frequency"] * step)
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise ConfigError(
+                f"sumo.step_length_s = {step:g} is invalid; allowed: 1 / (policy_frequency * n) for a whole n >= 1 "
+                f"(e.g. 0.1 at {cfg['policy_frequency']} Hz)"
+            )
+        if cfg["pedestrians"]["jaywalker_fraction"] > 0:
+            raise ConfigError(
+                f"pedestrians.jaywalker_fraction = {cfg['pedestrians']['jaywalker_fraction']:g} is invalid for SUMO; allowed: 0"
+            )
+
+    # -- simulation set-up ---------------------------------------------------
+    def _sumo_args(self, seed: int) -> list[str]:
+        return [
+            "-n", str(self.net_file),
+            "--step-length", f"{self.step_length:g}",
+            "--collision.check-junctions", "true",
+            "--collision.action", "warn",
+            "--collision.mingap-factor", "0",
+            "--seed", str(seed),
+            "--no-step-log", "true",
+            "--no-warnings", "true",
+            "--time-to-teleport", "-1",
+            "--default.speeddev", "0",
+            "--pedestrian.model", "striping",
+        ]  # fmt: skip
+
+    def _start(self, seed: int) -> None:
+        args = self._sumo_args(seed)
+        if self._started:
+            self.sim.load(args)
+        elif self.config["sumo"]["gui"]:
+            self.sim.start(["sumo-gui", *args, "--start", "true"])
+        else:
+            self.sim.start(["sumo", *args])
+        self._started = True
+
+    def _build_route_geometry(self) -> None:
+        """The ego's route polyline (lanes and junction-internal lanes) and the crossings on it."""
+        lane, sim = self.sim.lane, self.sim
+        points, lanes = [], []
+        for i, edge in enumerate(self.route_edges):
+            lane_id = self._driving_lane(edge)
+            lanes.append(lane_id)
+            if i + 1 < len(self.route_edges):
+                nxt = self._driving_lane(self.route_edges[i + 1])
+                via = next((link[4] for link in lane.getLinks(lane_id) if link[0] == nxt), "")
+                if via:
+                    lanes.append(via)
+        for lane_id in lanes:
+            shape = lane.getShape(lane_id)
+            points.extend(shape if not points else shape[1:] if np.allclose(points[-1], shape[0]) else shape)
+        self.path = RoutePath(points)
+        self.route_length = sum(lane.getLength(x) for x in lanes)
+        self.crossings = []  # (crossing edge, near, far, centre s, edge on the ego's right, other edge)
+        for edge in sim.edge.getIDList():
+            if not edge.startswith(":") or "_c" not in edge:
+                continue
+            shape = lane.getShape(f"{edge}_0")
+            mid = np.mean(np.asarray(shape), axis=0)
+            s, lateral, _ = self.path.project(*mid)
+            if abs(lateral) > 3.0 or not 0 < s < self.route_length:
+                continue
+            width = lane.getWidth(f"{edge}_0")
+            crossed = self.crossed_edges[edge]
+            right = next((e for e in crossed if e in self.route_edges), crossed[0])
+            other = next(e for e in crossed if e != right)
+            self.crossings.append((edge, s - width / 2, s + width / 2, s, right, other))
+        self.crossings.sort(key=lambda c: c[1])
+        if not self.crossings:
+            raise ConfigError(f"sumo.net = {self.config['sumo']['net']!r}: no crossing lies on the ego's route {self.route_edges}")
+
+    def _driving_lane(self, edge: str) -> str:
+        lane = self.sim.lane
+        for i in range(self.sim.edge.getLaneNumber(edge)):
+            lane_id = f"{edge}_{i}"
+            if "passenger" in lane.getAllowed(lane_id) or not lane.getAllowed(lane_id):
+                if "passenger" not in lane.getDisallowed(lane_id):
+                    return lane_id
+        raise ConfigError(f"sumo.net: edge {edge} has no lane for cars")
+
+    def _add_ego(self, speed: float) -> None:
+        sim, cfg = self.sim, self.config
+        sim.route.add(EGO_ROUTE, self.route_edges)
+        sim.vehicletype.copy("DEFAULT_VEHTYPE", EGO_TYPE)
+        sim.vehicletype.setLength(EGO_TYPE, cfg["ego"]["length_m"])
+        sim.vehicletype.setWidth(EGO_TYPE, cfg["ego"]["width_m"])
+        sim.vehicletype.setMaxSpeed(EGO_TYPE, self.v_max)
+        sim.vehicletype.setSpeedFactor(EGO_TYPE, 1.0)
+        sim.vehicletype.setImperfection(EGO_TYPE, 0.0)
+        sim.vehicletype.setDecel(EGO_TYPE, 6.0)
+        sim.vehicletype.setParameter(EGO_TYPE, "junctionModel.jmCrossingGap", "1")
+        sim.vehicle.add(
+            EGO_ID, EGO_ROUTE, typeID=EGO_TYPE, depart="now", departPos=f"{cfg['ego']['start_m']:.3f}",
+            departSpeed=f"{speed:.6f}", departLane="best",
+        )  # fmt: skip
+
+    def _add_pedestrians(self, specs) -> None:
+        sim = self.sim
+        self.peds = {}
+        for spec in specs:
+            crossing = self.crossings[int(self._aux_rng.integers(len(self.crossings)))]
+            _, near, far, centre, right, other = crossing
+            start, goal = (right, other) if spec.side > 0 else (other, right)
+            node = self._crossing_node(crossing[0])
+            start_pos = self._near_node_pos(start, node, 0.1)
+            goal_pos = self._near_node_pos(goal, node, ARRIVAL_OFFSET_M)
+            pid = spec.id
+            sim.person.add(pid, start, pos=start_pos, depart=self.t0 + spec.arrival_s)
+            sim.person.appendWaitingStage(pid, 1e5, description="curb")
+            sim.person.appendWalkingStage(pid, [start, goal], arrivalPos=goal_pos)
+            sim.person.setSpeed(pid, spec.speed_mps)
+            self.peds[pid] = {
+                "spec": spec,
+                "line": centre,
+                "state": WAITING,
+                "wait": 0.0,
+                "hesitation": spec.hesitation_s,
+                "slowed": False,
+                "goal": goal,
+                "start": start,
+                "start_pos": start_pos,
+                "facing": 1.0 if spec.side > 0 else -1.0,
+            }
+
+    def _crossing_node(self, crossing: str) -> str:
+        return crossing[1 : crossing.rindex("_c")]
+
+    def _near_node_pos(self, edge: str, node: str, offset: float) -> float:
+        length = self.sim.lane.getLength(f"{edge}_0")
+        ends_at_node = self.sim.edge.getToJunction(edge) == node
+        return max(0.1, length - offset) if ends_at_node else min(length - 0.1, offset)
+
+    def _add_background(self, count: int) -> None:
+        routes = BACKGROUND_ROUTES.get(self.net_name, [])
+        for i in range(count if routes else 0):
+            edges = routes[int(self._aux_rng.integers(len(routes)))]
+            rid = f"bg_route_{i}"
+            self.sim.route.add(rid, self.sim.simulation.findRoute(edges[0], edges[-1]).edges)
+            depart = self.t0 + float(self._aux_rng.uniform(0, 20))
+            self.sim.vehicle.add(f"bg{i}", rid, depart=f"{depart:.1f}", departSpeed="max", departLane="best")
+
+    # -- gymnasium API --------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Options: ``pedestrians`` (PedestrianSpecs or dicts) and ``ego_speed`` [m/s], as on ``crosswalk-v0``."""
+        super().reset(seed=seed)
+        options = options or {}
+        # the same draws, in the same order, as crosswalk-v0: pedestrians, then the ego's speed
+        specs = draw_pedestrians(self.np_random, self.config)
+        if "pedestrians" in options:
+            specs = scripted_pedestrians(options["pedestrians"])
+        ego_cfg = self.config["ego"]
+        speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
+        speed = float(options.get("ego_speed", speed))
+        self._aux_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
+        self._start(int(self._aux_rng.integers(0, 2**31 - 1)))
+        self._build_route_geometry()
+        self._add_ego(speed)
+        self.sim.simulationStep()  # insert the ego
+        self.t0 = self.sim.simulation.getTime()
+        self._add_pedestrians(specs)
+        self._add_background(self.config["sumo"]["background_vehicles"])
+        self.sim.vehicle.setSpeedMode(EGO_ID, 0 if self.config["sumo"]["driver"] == "rl" else 31)
+        self.speed, self.accel, self.s = speed, 0.0, ego_cfg["start_m"]
+        self.collided = False
+        self.arrived = False
+        self.snapshot = self.read_snapshot()
+        return self.task.reset(self.snapshot)
+
+    def step(self, action):
+        accel = self.task.acceleration(action)
+        if self.task.done:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        native = self.config["sumo"]["driver"] == "native"
+        sim, dt = self.sim, self.step_length
+        for _ in range(self.substeps):
+            self._update_pedestrians(dt)
+            if not native:
+                new_speed = min(self.v_max, max(0.0, self.speed + accel * dt))
+                sim.vehicle.setSpeed(EGO_ID, new_speed)
+            sim.simulationStep()
+            self._read_ego(dt)
+            if self.arrived or self._collision():
+                break
+        self.snapshot = self.read_snapshot()
+        return self.task.step(self.snapshot)
+
+    def _read_ego(self, dt: float) -> None:
+        vehicle = self.sim.vehicle
+        if EGO_ID not in vehicle.getIDList():
+            self.arrived = True  # SUMO removes a vehicle at the end of its route
+            self.s = max(self.s + self.speed * dt, self.route_length)
+            return
+        speed = vehicle.getSpeed(EGO_ID)
+        self.accel, self.speed = (speed - self.speed) / dt, speed
+        self.s = self.config["ego"]["start_m"] + vehicle.getDistance(EGO_ID)
+
+    def _collision(self) -> bool:
+        """The first car-pedestrian collision of the ego (SUMO repeats it on later steps)."""
+        for c in self.sim.simulation.getCollisions():
+            if EGO_ID in (c.collider, c.victim) and (c.type == "crossing" or c.victim in self.peds):
+                self.collided = True
+        return self.collided
+
+    def _update_pedestrians(self, dt: float) -> None:
+        person = self.sim.person
+        present = set(person.getIDList())
+        front = self.s
+        for pid, p in self.peds.items():
+            if pid not in present:
+                continue
+            gap = p["line"] - front
+            if p["state"] == WAITING:
+                if accepts_gap(p["spec"], gap, self.speed, self.config["ego"]["length_m"], self.config):
+                    person.removeStage(pid, 0)
+                    p["state"] = CROSSING
+                else:
+                    p["wait"] += dt
+            elif p["state"] == CROSSING:
+                hesitating = p["hesitation"] > 0 and time_to_arrival(gap, self.speed) < HESITATION_TTA_S
+                if hesitating:
+                    p["hesitation"] -= dt
+                if hesitating != p["slowed"]:
+                    person.setSpeed(pid, HESITATION_SPEED if hesitating else p["spec"].speed_mps)
+                    p["slowed"] = hesitating
+                if person.getRoadID(pid) == p["goal"]:
+                    p["state"] = DONE
+
+    def read_snapshot(self) -> Snapshot:
+        sim = self.sim
+        present = set(sim.person.getIDList())
+        segment = self.path.project(*sim.vehicle.getPosition(EGO_ID))[2] if not self.arrived else len(self.path.seg_len) - 1
+        ego_heading = self.path.heading(segment)
+        pedestrians = []
+        for pid, p in self.peds.items():
+            if pid not in present:
+                continue
+            if p["state"] == WAITING:
+                x, y = sim.simulation.convert2D(p["start"], p["start_pos"], 0)
+                speed, heading = 0.0, None
+            else:
+                x, y = sim.person.getPosition(pid)
+                speed = sim.person.getSpeed(pid)
+                heading = math.radians(90.0 - sim.person.getAngle(pid))
+            s, lateral, seg = self.path.project(x, y)
+            if heading is None:  # waiting at the curb, facing the road
+                heading = self.path.heading(seg) + (math.pi / 2 if lateral < 0 else -math.pi / 2)
+            v_lon, v_lat = self.path.to_frame(seg, speed * math.cos(heading), speed * math.sin(heading))
+            pedestrians.append(
+                PedestrianState(
+                    id=pid,
+                    lon=s - self.s,
+                    lat=lateral,
+                    v_lon=v_lon,
+                    v_lat=v_lat,
+                    heading_rel=_wrap(heading - ego_heading),
+                    state=p["state"],
+                    wait_time_s=p["wait"],
+                )
+            )
+        cfg = self.config["ego"]
+        return Snapshot(
+            time_s=round(sim.simulation.getTime() - self.t0, 9),
+            ego=EgoState(self.s, self.speed, self.accel, ego_heading, cfg["length_m"], cfg["width_m"]),
+            pedestrians=pedestrians,
+            crosswalks=[(near, far) for _, near, far, *_ in self.crossings],
+            route_length=self.route_length,
+            collision=self.collided,
+        )
+
+    def close(self) -> None:
+        global _active_env
+        if self._started:
+            try:
+                self.sim.close()
+            except Exception:  # already closed by SUMO at the end of a run
+                pass
+            self._started = False
+        if _active_env is self:
+            _active_env = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+class SumoCrosswalkEnv(SumoEnv):
+    """A straight road with one zebra crossing, mirroring ``crosswalk-v0``'s geometry."""
+
+    default_net = "crosswalk"
+    default_scenario = "crosswalk"
+
+
+class SumoIntersectionEnv(SumoEnv):
+    """A 4-arm priority intersection with zebra crossings on every arm."""
+
+    default_net = "intersection"
+    default_scenario = "intersection"

@@ -1,0 +1,9 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- A 4-arm unsignalized priority intersection at C; arms of 100 m. -->
+<nodes>
+    <node id="C" x="0.0" y="0.0" type="priority"/>
+    <node id="W" x="-100.0" y="0.0" type="dead_end"/>
+    <node id="E" x="100.0" y="0.0" type="dead_end"/>
+    <node id="N" x="0.0" y="100.0" type="dead_end"/>
+    <node id="S" x="0.0" y="-100.0" type="dead_end"/>
+</nodes>

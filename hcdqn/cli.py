@@ -1,0 +1,260 @@
+"""The ``hcdqn`` command line: train, evaluate, compare, run, plot, demo."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hcdqn.errors import ConfigError, MissingExtraError
+
+BACKEND_ENVS = {"highway": "crosswalk-v0", "sumo": "sumo-crosswalk-v0"}
+SUMMARY_VIEW = [
+    ("collision_rate", "collision"),
+    ("success_mean", "success"),
+    ("mean_risk_mean", "mean_risk"),
+    ("ego_travel_time_s_mean", "travel_s"),
+    ("episode_length_s_mean", "length_s"),
+    ("ped_wait_s_mean", "ped_wait_s"),
+    ("min_distance_m_mean", "min_dist_m"),
+    ("return_mean", "return"),
+]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _list(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def _ints(text: str, flag: str) -> list[int]:
+    try:
+        return [int(x) for x in _list(text)]
+    except ValueError:
+        raise ConfigError(f"{flag} = {text!r} is invalid; allowed: comma-separated integers, e.g. 0,1,2") from None
+
+
+def _add_common(p: argparse.ArgumentParser, *, svo_default: str, agents_default: str) -> None:
+    p.add_argument("--env", default=None, help="env ids, comma-separated (crosswalk-v0, sumo-crosswalk-v0, sumo-intersection-v0)")
+    p.add_argument("--backend", choices=sorted(BACKEND_ENVS), help="shorthand: highway = crosswalk-v0, sumo = sumo-crosswalk-v0")
+    p.add_argument("--svo", default=svo_default, help="SVO angles in degrees or preset names, comma-separated")
+    p.add_argument("--agents", default=agents_default, help="dqn, qlearning, constant, ttc, yield, native (SUMO)")
+    p.add_argument("--seeds", default="0", help="training seeds, comma-separated")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per cell")
+    p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")
+    p.add_argument("--scenario", default=None, help="a scenario TOML whose keys override the env's defaults")
+    _add_run_options(p)
+
+
+def _add_run_options(p: argparse.ArgumentParser, out_default: str | None = None) -> None:
+    p.add_argument("--out", default=out_default, required=out_default is None, help="results folder")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--engine", default="local", help="local (process pool) or ray")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (auto or host:port); none starts a local instance")
+    p.add_argument("--retries", type=int, default=1, help="retries of a failing cell before it is recorded as failed")
+    p.add_argument("--resume", action="store_true", help="skip cells already completed in --out")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.add_argument("--no-plots", action="store_true", help="do not write plots")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog="hcdqn", description="SVO-shaped DQN driving decisions at pedestrian crossings.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+
+    p = sub.add_parser("train", help="train one agent on one env, then evaluate it")
+    _add_common(p, svo_default="prosocial", agents_default="dqn")
+
+    p = sub.add_parser("compare", help="agents x SVO angles x seeds x envs")
+    _add_common(p, svo_default="egoistic,prosocial", agents_default="dqn")
+
+    p = sub.add_parser("run", help="run an experiment spec (experiments/*.toml)")
+    p.add_argument("spec", help="the spec TOML")
+    p.add_argument("--steps", type=int, default=None, help="override the spec's train_steps")
+    p.add_argument("--episodes", type=int, default=None, help="override the spec's eval_episodes")
+    p.add_argument("--seeds", default=None, help="override the spec's seeds")
+    _add_run_options(p)
+
+    p = sub.add_parser("evaluate", help="evaluate a saved run (a cells/<run_id> folder) on any env")
+    p.add_argument("run", help="a cell folder: RESULTS/cells/<run_id>")
+    p.add_argument("--env", required=True, help="env id to evaluate on (any backend)")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--out", required=True, help="results folder for episodes.csv and summary.csv")
+
+    p = sub.add_parser("plot", help="write the figures of a results folder to RESULTS/plots")
+    p.add_argument("results", help="a results folder")
+
+    p = sub.add_parser("demo", help="the README's main job: egoistic vs prosocial DQN on crosswalk-v0")
+    p.add_argument("--steps", type=int, default=20_000, help="training env steps per DQN")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per agent")
+    p.add_argument("--out", default="results/demo")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def _envs(args) -> list[str]:
+    if args.env and args.backend:
+        raise ConfigError("--env and --backend are exclusive; allowed: one of them")
+    if args.backend:
+        return [BACKEND_ENVS[args.backend]]
+    return _list(args.env or "crosswalk-v0")
+
+
+def _scenario_overrides(path: str | None) -> dict:
+    if path is None:
+        return {}
+    import tomllib
+
+    from hcdqn.scenario import scenario_path
+
+    data = tomllib.loads(scenario_path(path).read_text())
+    data.pop("name", None)
+    data.pop("description", None)
+    return data
+
+
+def _spec_from_flags(args, name: str):
+    from hcdqn.experiment import ExperimentSpec
+
+    return ExperimentSpec(
+        name=name,
+        envs=_envs(args),
+        agents=_list(args.agents),
+        svo=_list(args.svo),
+        seeds=_ints(args.seeds, "--seeds"),
+        train_steps=args.steps,
+        eval_episodes=args.episodes,
+        scenario=_scenario_overrides(args.scenario),
+    ).validate()
+
+
+def print_summary(summary) -> None:
+    if summary is None or not len(summary):
+        print("no completed cells")
+        return
+    view = summary[["env_id", "agent", "svo_deg", "n"] + [c for c, _ in SUMMARY_VIEW]].copy()
+    view.columns = ["env", "agent", "svo", "n"] + [name for _, name in SUMMARY_VIEW]
+    low, high = summary["collision_wilson_low"], summary["collision_wilson_high"]
+    view["collision"] = [f"{r:.3f} [{lo:.3f},{hi:.3f}]" for r, lo, hi in zip(summary["collision_rate"], low, high)]
+    print(view.to_string(index=False, float_format=lambda x: f"{x:.3f}"))
+
+
+def _run(spec, args) -> None:
+    from hcdqn.engines import run_experiment
+
+    out = Path(args.out)
+    summary = run_experiment(
+        spec,
+        out,
+        engine=args.engine,
+        workers=args.workers,
+        retries=args.retries,
+        resume=args.resume,
+        ray_address=args.ray_address,
+        show_progress=not args.no_progress,
+    )
+    print_summary(summary)
+    if not args.no_plots:
+        from hcdqn.plots import plot_results
+
+        plot_results(out)
+    print(f"results: {out}/ (episodes.csv, training.csv, summary.csv, config.json, plots/)")
+
+
+def cmd_run(args) -> None:
+    from dataclasses import replace
+
+    from hcdqn.experiment import load_spec
+
+    spec = load_spec(args.spec)
+    changes = {}
+    if args.steps is not None:
+        changes["train_steps"] = args.steps
+    if args.episodes is not None:
+        changes["eval_episodes"] = args.episodes
+    if args.seeds is not None:
+        changes["seeds"] = _ints(args.seeds, "--seeds")
+    _run(replace(spec, **changes).validate() if changes else spec, args)
+
+
+def cmd_evaluate(args) -> None:
+    import gymnasium as gym
+
+    from hcdqn.experiment import EPISODE_COLUMNS, env_config, evaluate, load_policy
+    from hcdqn.registration import BACKENDS, ENV_IDS
+    from hcdqn.results import CsvAppender, ensure_writable, write_summary
+
+    if args.env not in ENV_IDS:
+        raise ConfigError(f"--env = {args.env!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
+    run_dir = Path(args.run)
+    import json
+
+    run_path = run_dir / "run.json"
+    if not run_path.is_file():
+        raise ConfigError(f"run {run_dir}: no run.json (expected a folder RESULTS/cells/<run_id>)")
+    info = json.loads(run_path.read_text())
+    cell = info["cell"]
+    config = env_config(args.env, info["task_config"], cell["svo_deg"])
+    probe = gym.make(args.env, config=config)
+    spaces = probe.observation_space, probe.action_space
+    probe.close()
+    _, policy = load_policy(run_dir, *spaces)
+    out = ensure_writable(Path(args.out))
+    native = cell["agent"] == "native"
+    label = cell["agent"] if args.env == cell["env_id"] else f"{cell['agent']}<-{cell['env_id']}"
+    writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
+    for i, metrics in enumerate(evaluate(policy, args.env, config, args.episodes, native)):
+        writer.write(
+            [{"run_id": info["run_id"], "env_id": args.env, "backend": BACKENDS[args.env], "agent": label,
+              "svo_deg": cell["svo_deg"], "seed": cell["seed"], "episode": i, **metrics}]
+        )  # fmt: skip
+    writer.close()
+    print_summary(write_summary(out))
+
+
+def cmd_plot(args) -> None:
+    from hcdqn.plots import plot_results
+
+    for path in plot_results(Path(args.results)):
+        print(path)
+
+
+def cmd_demo(args) -> None:
+    from hcdqn.experiment import ExperimentSpec
+
+    spec = ExperimentSpec(
+        name="demo",
+        description="egoistic (0 deg) vs prosocial (45 deg) SVO-DQN on crosswalk-v0, with the yield rule for reference",
+        envs=["crosswalk-v0"],
+        cells=[{"agent": "dqn", "svo": 0.0}, {"agent": "dqn", "svo": 45.0}, {"agent": "yield", "svo": 45.0}],
+        seeds=[0],
+        train_steps=args.steps,
+        eval_episodes=args.episodes,
+    ).validate()
+    print(f"hcdqn demo: {spec.description}; {args.steps} training steps per DQN, {args.episodes} evaluation episodes")
+    args.engine, args.retries, args.resume, args.ray_address, args.no_plots = "local", 1, False, None, False
+    _run(spec, args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command in ("train", "compare"):
+            _run(_spec_from_flags(args, args.command), args)
+        else:
+            {"run": cmd_run, "evaluate": cmd_evaluate, "plot": cmd_plot, "demo": cmd_demo}[args.command](args)
+    except (ConfigError, MissingExtraError) as exc:
+        print(f"hcdqn: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        out = getattr(args, "out", None)
+        print(f"hcdqn: interrupted; rows written so far are kept{f' in {out}' if out else ''}", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

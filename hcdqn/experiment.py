@@ -1,0 +1,347 @@
+"""Experiments: agents x SVO angles x seeds x envs, each cell trained then evaluated.
+
+A results folder holds ``episodes.csv``, ``training.csv``, ``summary.csv``,
+``config.json`` and ``cells/<run_id>/`` (the agent, ``run.json``, the first
+evaluation episode's trajectory and state-action visit counts).
+Rows are appended as cells complete; ``completed.txt`` lists finished cells, so
+``resume`` skips them and drops any partial rows of the others.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import tomllib
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
+from hcdqn.agents.rules import RULES
+from hcdqn.errors import ConfigError
+from hcdqn.registration import BACKENDS, ENV_IDS
+from hcdqn.results import (
+    EPISODE_COLUMNS,
+    FAILED_COLUMNS,
+    TRAINING_COLUMNS,
+    CsvAppender,
+    atomic_write_text,
+    ensure_writable,
+    write_config,
+    write_summary,
+)
+from hcdqn.scenario import SCHEMA, parse_svo, resolve_config
+
+AGENTS = ("dqn", "qlearning", "constant", "ttc", "yield", "native")
+LEARNING_AGENTS = ("dqn", "qlearning")
+# the config sections that define the task (kept when a run is evaluated on another env)
+TASK_SECTIONS = ("policy_frequency", "duration_s", "ego", "pedestrians", "observation", "action", "svo", "reward", "risk")
+EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i, the same for every cell
+
+
+@dataclass(frozen=True)
+class Cell:
+    env_id: str
+    agent: str
+    svo_deg: float
+    seed: int
+    eval_envs: tuple[str, ...] = ()
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.env_id}__{self.agent}__svo{self.svo_deg:g}__seed{self.seed}"
+
+
+@dataclass
+class ExperimentSpec:
+    name: str = "experiment"
+    envs: list[str] = field(default_factory=lambda: ["crosswalk-v0"])
+    agents: list[str] = field(default_factory=lambda: ["dqn"])
+    svo: list[float] = field(default_factory=lambda: [0.0, 45.0])
+    seeds: list[int] = field(default_factory=lambda: [0])
+    train_steps: int = 20_000
+    eval_episodes: int = 100
+    eval_envs: list[str] = field(default_factory=list)  # empty: evaluate on the training env
+    cells: list[dict] = field(default_factory=list)  # explicit cells instead of the product
+    scenario: dict = field(default_factory=dict)  # config overrides for every env
+    dqn: dict = field(default_factory=dict)
+    qlearning: dict = field(default_factory=dict)
+    description: str = ""
+
+    def validate(self) -> ExperimentSpec:
+        for env_id in [*self.envs, *self.eval_envs]:
+            if env_id not in ENV_IDS:
+                raise ConfigError(f"env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
+        if not self.envs:
+            raise ConfigError("envs = [] is invalid; allowed: a non-empty list of env ids")
+        for agent in self.agents + [c.get("agent", "") for c in self.cells]:
+            if agent not in AGENTS:
+                raise ConfigError(f"agent = {agent!r} is invalid; allowed: one of {', '.join(AGENTS)}")
+        self.svo = [parse_svo(v, "svo") for v in self.svo]
+        for key in ("train_steps", "eval_episodes"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "eval_episodes" else 0):
+                raise ConfigError(f"{key} = {value!r} is invalid; allowed: an integer >= {1 if key == 'eval_episodes' else 0}")
+        if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise ConfigError(f"seeds = {self.seeds!r} is invalid; allowed: a non-empty list of integers >= 0")
+        for cell in self.cells:
+            unknown = set(cell) - {"agent", "svo"}
+            if unknown:
+                raise ConfigError(f"unknown key 'cells.{sorted(unknown)[0]}'; allowed: agent, svo")
+        DQNConfig.from_dict({**self.dqn, "total_steps": max(1, self.train_steps)})
+        _qlearning_config(self.qlearning, max(1, self.train_steps), 0)
+        for env_id in self.envs:
+            env_config(env_id, self.scenario, 0.0)  # validates the scenario overrides
+        for cell in self.expand():
+            if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
+                raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
+        return self
+
+    def expand(self) -> list[Cell]:
+        pairs = [(c["agent"], parse_svo(c.get("svo", 0.0), "cells.svo")) for c in self.cells] or [
+            (a, s) for a in self.agents for s in self.svo
+        ]
+        return [
+            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,))
+            for env_id in self.envs
+            for agent, svo in pairs
+            for seed in self.seeds
+        ]
+
+
+def load_spec(path: str | Path) -> ExperimentSpec:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"experiment spec {path}: file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"experiment spec {path}: not valid TOML ({exc})") from None
+    known = {f for f in ExperimentSpec.__dataclass_fields__}
+    for key in data:
+        if key not in known:
+            raise ConfigError(f"unknown key '{key}' in {path.name}; allowed: {', '.join(sorted(known))}")
+    data.setdefault("name", path.stem)
+    return ExperimentSpec(**data).validate()
+
+
+def _qlearning_config(values: dict, total_steps: int, seed: int) -> QLearningConfig:
+    known = QLearningConfig.__dataclass_fields__
+    for key in values:
+        if key not in known:
+            raise ConfigError(f"unknown key 'qlearning.{key}'; allowed: {', '.join(known)}")
+    return QLearningConfig(**{**values, "total_steps": total_steps, "seed": seed})
+
+
+def env_config(env_id: str, overrides: dict, svo_deg: float) -> dict:
+    """The user config for `env_id`: `overrides` plus the cell's SVO angle; validated."""
+    config = json.loads(json.dumps(overrides or {}))
+    config.setdefault("svo", {})["angle_deg"] = svo_deg
+    if BACKENDS[env_id] == "highway" and "sumo" in config:
+        config = {k: v for k, v in config.items() if k != "sumo"}
+    resolve_config(config)
+    return config
+
+
+def task_config(resolved: dict) -> dict:
+    """The task sections of a resolved env config (portable to another backend)."""
+    return {k: resolved[k] for k in TASK_SECTIONS if k in resolved and k in SCHEMA}
+
+
+def make_env(env_id: str, config: dict, native: bool = False) -> gym.Env:
+    if native:
+        config = {**config, "sumo": {**config.get("sumo", {}), "driver": "native"}}
+    return gym.make(env_id, config=config)
+
+
+# -- policies ------------------------------------------------------------------
+def make_rule(agent: str, resolved: dict):
+    if agent == "native":
+        return RULES["constant"](resolved)  # actions are ignored: SUMO's driver drives
+    return RULES[agent](resolved)
+
+
+def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None, visits=None, discretiser=None) -> dict:
+    obs, info = env.reset(seed=seed)
+    done = False
+    while not done:
+        action = policy.act(obs)
+        if visits is not None:
+            visits[discretiser.state(obs), action] += 1
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        if trajectory is not None:
+            snap = env.unwrapped.last_snapshot if hasattr(env.unwrapped, "last_snapshot") else env.unwrapped.snapshot
+            for p in snap.pedestrians:
+                trajectory.append({"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed, "ped": p.id, "ped_s": snap.ego.s + p.lon, "ped_lat": p.lat})
+            if not snap.pedestrians:
+                trajectory.append({"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed, "ped": "", "ped_s": math.nan, "ped_lat": math.nan})
+    return info["metrics"]
+
+
+def evaluate(policy, env_id: str, config: dict, episodes: int, native: bool = False, cell_dir: Path | None = None) -> list[dict]:
+    """Greedy evaluation over the shared evaluation seeds."""
+    env = make_env(env_id, config, native)
+    try:
+        resolved = env.unwrapped.config
+        discretiser = TabularQAgent(resolved, int(env.action_space.n), QLearningConfig())
+        visits = np.zeros((discretiser.n_states, int(env.action_space.n)), dtype=np.int64)
+        results, trajectory = [], []
+        for i in range(episodes):
+            results.append(run_episode(env, policy, EVAL_SEED_BASE + i, trajectory if i == 0 else None, visits, discretiser))
+    finally:
+        env.close()
+    if cell_dir is not None:
+        tag = env_id
+        pd.DataFrame(trajectory).to_csv(cell_dir / f"trajectory_{tag}.csv", index=False)
+        np.save(cell_dir / f"eval_visits_{tag}.npy", visits)
+    return results
+
+
+# -- one cell ------------------------------------------------------------------
+def run_cell(cell: Cell, spec: ExperimentSpec, out: Path, progress: Callable[[int], None] | None = None) -> dict:
+    """Train (for learning agents) and evaluate one cell. Returns its rows; raises on failure."""
+    start = time.perf_counter()
+    cell_dir = out / "cells" / cell.run_id
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    config = env_config(cell.env_id, spec.scenario, cell.svo_deg)
+    native = cell.agent == "native"
+    training_log = CsvAppender(cell_dir / "training.csv", TRAINING_COLUMNS)
+    training_rows: list[dict] = []
+
+    def log(row: dict) -> None:
+        row = {"run_id": cell.run_id, **row}
+        training_rows.append(row)
+        training_log.write([row])
+
+    try:
+        probe = make_env(cell.env_id, config, native)
+        resolved = probe.unwrapped.config
+        probe.close()
+        run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
+        if cell.agent == "dqn":
+            cfg = DQNConfig.from_dict({**spec.dqn, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+            run_info["dqn"] = asdict(cfg)
+            envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=False)
+            try:
+                policy = train(
+                    envs,
+                    cfg,
+                    on_episode=lambda e: log(
+                        {"step": e.step, "episode": e.episode, "return": e.ret, "collision": e.collision, "length": e.length,
+                         "epsilon": e.epsilon, "loss": e.loss, "q_mean": e.q_mean}
+                    ),
+                    checkpoint_path=cell_dir / "agent.pt",
+                    progress=progress,
+                )  # fmt: skip
+            finally:
+                envs.close()
+        elif cell.agent == "qlearning":
+            qcfg = _qlearning_config(spec.qlearning, max(1, spec.train_steps), cell.seed)
+            run_info["qlearning"] = asdict(qcfg)
+            env = make_env(cell.env_id, config)
+            try:
+                policy = train_qlearning(
+                    env,
+                    resolved,
+                    qcfg,
+                    on_episode=lambda step, ep, ret, length, eps, info: log(
+                        {"step": step, "episode": ep, "return": ret, "collision": int(info.get("collision", 0)),
+                         "length": length, "epsilon": eps, "loss": math.nan, "q_mean": math.nan}
+                    ),
+                )  # fmt: skip
+            finally:
+                env.close()
+            np.savez(cell_dir / "qtable.npz", q=policy.q, visits=policy.visits)
+        else:
+            policy = make_rule(cell.agent, resolved)
+        atomic_write_text(cell_dir / "run.json", json.dumps(run_info, indent=2, default=str))
+        episode_rows = []
+        for eval_env in cell.eval_envs:
+            eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
+            label = cell.agent if eval_env == cell.env_id else f"{cell.agent}<-{cell.env_id}"
+            for i, metrics in enumerate(evaluate(policy, eval_env, eval_config, spec.eval_episodes, native, cell_dir)):
+                episode_rows.append(
+                    {"run_id": cell.run_id, "env_id": eval_env, "backend": BACKENDS[eval_env], "agent": label,
+                     "svo_deg": cell.svo_deg, "seed": cell.seed, "episode": i, **metrics}
+                )  # fmt: skip
+    finally:
+        training_log.close()
+    return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
+
+
+def load_policy(run_dir: Path, observation_space=None, action_space=None):
+    """The agent saved in a cell folder, for ``hcdqn evaluate``."""
+    run_path = Path(run_dir) / "run.json"
+    if not run_path.is_file():
+        raise ConfigError(f"run {run_dir}: no run.json (expected a folder results/<name>/cells/<run_id>)")
+    info = json.loads(run_path.read_text())
+    agent = info["cell"]["agent"]
+    if agent == "dqn":
+        return info, DQNAgent.load(Path(run_dir) / "agent.pt", observation_space, action_space)
+    if agent == "qlearning":
+        task = info["task_config"]
+        qcfg = QLearningConfig(**info["qlearning"])
+        q = TabularQAgent(task, int(action_space.n) if action_space is not None else len(task["action"]["accelerations_mps2"]), qcfg)
+        data = np.load(Path(run_dir) / "qtable.npz")
+        q.q, q.visits = data["q"], data["visits"]
+        return info, q
+    return info, make_rule(agent, resolve_config(info["task_config"]))
+
+
+# -- the whole experiment --------------------------------------------------------
+class ExperimentRunner:
+    """Runs cells (inline or in worker processes) and appends their rows as they complete."""
+
+    def __init__(self, spec: ExperimentSpec, out: Path, resume: bool = False) -> None:
+        self.spec, self.out = spec, ensure_writable(Path(out))
+        self.completed_path = self.out / "completed.txt"
+        done = set(self.completed_path.read_text().split()) if resume and self.completed_path.exists() else set()
+        if not resume:
+            for name in ("episodes.csv", "training.csv", "failed.csv", "completed.txt", "summary.csv"):
+                (self.out / name).unlink(missing_ok=True)
+        else:
+            self._drop_partial_rows(done)
+        self.done = done
+        self.cells = [c for c in spec.expand() if c.run_id not in done]
+        write_config(self.out, {"spec": asdict(spec), "cells": [asdict(c) for c in spec.expand()]})
+        self.episodes = CsvAppender(self.out / "episodes.csv", EPISODE_COLUMNS)
+        self.training = CsvAppender(self.out / "training.csv", TRAINING_COLUMNS)
+        self.failed = CsvAppender(self.out / "failed.csv", FAILED_COLUMNS)
+
+    def _drop_partial_rows(self, done: set[str]) -> None:
+        for name in ("episodes.csv", "training.csv"):
+            path = self.out / name
+            if path.exists() and path.stat().st_size:
+                frame = pd.read_csv(path)
+                atomic_write_text(path, frame[frame["run_id"].isin(done)].to_csv(index=False))
+
+    def record(self, result: dict) -> None:
+        self.training.write(result["training"])
+        self.episodes.write(result["episodes"])
+        with open(self.completed_path, "a") as fh:
+            fh.write(result["run_id"] + "\n")
+            fh.flush()
+        self.done.add(result["run_id"])
+
+    def record_failure(self, run_id: str, error: str) -> None:
+        self.failed.write([{"run_id": run_id, "error": error}])
+
+    def finish(self) -> pd.DataFrame:
+        for appender in (self.episodes, self.training, self.failed):
+            appender.close()
+        return write_summary(self.out)
+
+
+def format_error(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}" if isinstance(exc, ConfigError) else "".join(
+        traceback.format_exception_only(type(exc), exc)
+    ).strip()
+

@@ -1,0 +1,235 @@
+"""Figures of a results folder (matplotlib, PNG), after the seed paper's, plus sweep and training curves.
+
+``plot_results(RESULTS)`` writes into ``RESULTS/plots/`` whatever its data allows:
+q_values_vs_distance, positions_over_time, state_action_visits, reward_histogram,
+risk_vs_speed_distance, epsilon_schedule, value_function, rewards_over_episodes,
+svo_sweep, training_curves.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from hcdqn.errors import ConfigError  # noqa: E402
+from hcdqn.interface import CROSSING, EgoState, PedestrianState, Snapshot, build_observation  # noqa: E402
+from hcdqn.risk import RiskParams, collision_risk  # noqa: E402
+from hcdqn.scenario import resolve_config  # noqa: E402
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _read(path: Path) -> pd.DataFrame | None:
+    return pd.read_csv(path) if path.exists() and path.stat().st_size > 0 else None
+
+
+def probe_snapshot(config: dict, speed: float, distance: float) -> Snapshot:
+    """The ego at `speed` with one pedestrian crossing in its lane `distance` ahead of the bumper."""
+    centre = config["crosswalk"]["position_m"]
+    s = centre - distance
+    ego = EgoState(s, speed, 0.0, 0.0, config["ego"]["length_m"], config["ego"]["width_m"])
+    ped = PedestrianState("probe", distance, 0.0, 0.0, 1.3, math.pi / 2, CROSSING, 0.0)
+    half = config["crosswalk"]["width_m"] / 2
+    return Snapshot(0.0, ego, [ped], [(centre - half, centre + half)], config["road"]["length_m"])
+
+
+def _dqn_cells(out: Path):
+    for run in sorted((out / "cells").glob("*/run.json")):
+        info = json.loads(run.read_text())
+        if info["cell"]["agent"] == "dqn" and (run.parent / "agent.pt").exists():
+            yield run.parent, info
+
+
+def plot_q_values(out: Path, plots: Path) -> list[Path]:
+    from hcdqn.agents.dqn import DQNAgent
+
+    paths = []
+    for cell_dir, info in list(_dqn_cells(out))[:4]:
+        config = resolve_config(info["task_config"])
+        agent = DQNAgent.load(cell_dir / "agent.pt")
+        accels = config["action"]["accelerations_mps2"]
+        brake, accel = int(np.argmin(accels)), int(np.argmax(accels))
+        distances = np.linspace(0.5, 60.0, 120)
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        for speed, style in ((6.0, "--"), (12.0, "-")):
+            q = np.array([agent.q_values(build_observation(probe_snapshot(config, speed, d), config))[0] for d in distances])
+            axes[0].plot(distances, q[:, brake], "b" + style, label=f"brake, v={speed:g} m/s")
+            axes[0].plot(distances, q[:, accel], "r" + style, label=f"accelerate, v={speed:g} m/s")
+            axes[1].plot(distances, q.max(axis=1), style, color="saddlebrown", label=f"max Q (policy), v={speed:g}")
+        axes[0].set(xlabel="distance to the crossing pedestrian [m]", ylabel="Q", title="Q-values")
+        axes[1].set(xlabel="distance to the crossing pedestrian [m]", ylabel="V = max_a Q", title="value along the approach")
+        for ax in axes:
+            ax.legend(fontsize=7)
+        fig.suptitle(info["run_id"], fontsize=8)
+        paths.append(_save(fig, plots / f"q_values_vs_distance__{info['run_id']}.png"))
+        paths.append(plot_value_function(agent, config, plots, info["run_id"]))
+    return paths
+
+
+def plot_value_function(agent, config: dict, plots: Path, run_id: str) -> Path:
+    distances = np.linspace(0.5, 80.0, 80)
+    speeds = np.linspace(0.0, 13.9, 40)
+    values = np.array(
+        [[agent.q_values(build_observation(probe_snapshot(config, v, d), config))[0].max() for d in distances] for v in speeds]
+    )
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    mesh = ax.pcolormesh(distances, speeds, values, shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="V(s) = max_a Q(s, a)")
+    ax.set(xlabel="distance to the crossing pedestrian [m]", ylabel="ego speed [m/s]", title=f"value function\n{run_id}")
+    return _save(fig, plots / f"value_function__{run_id}.png")
+
+
+def plot_positions(out: Path, plots: Path) -> list[Path]:
+    paths = []
+    for traj_path in sorted((out / "cells").glob("*/trajectory_*.csv"))[:6]:
+        traj = _read(traj_path)
+        if traj is None or not len(traj):
+            continue
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        ego = traj.drop_duplicates("time_s")
+        ax.plot(ego["time_s"], ego["ego_s"], "k-", label="ego (front bumper)")
+        for ped, rows in traj[traj["ped"].notna() & (traj["ped"] != "")].groupby("ped"):
+            ax.plot(rows["time_s"], rows["ped_s"], ".", markersize=2, label=f"{ped} (along route)")
+        ax2 = ax.twinx()
+        for ped, rows in traj[traj["ped"].notna() & (traj["ped"] != "")].groupby("ped"):
+            ax2.plot(rows["time_s"], rows["ped_lat"], ":", label=f"{ped} lateral")
+        ax.set(xlabel="time [s]", ylabel="route position [m]", title=traj_path.parent.name + " / " + traj_path.stem)
+        ax2.set_ylabel("pedestrian lateral offset [m]")
+        ax.legend(fontsize=7, loc="upper left")
+        paths.append(_save(fig, plots / f"positions_over_time__{traj_path.parent.name}__{traj_path.stem}.png"))
+    return paths
+
+
+def plot_visits(out: Path, plots: Path) -> list[Path]:
+    paths = []
+    sources = [(p.parent.name + " (Q-learning, training)", np.load(p)["visits"]) for p in sorted((out / "cells").glob("*/qtable.npz"))]
+    for p in sorted((out / "cells").glob("*__dqn__*/eval_visits_*.npy")):
+        sources.append((p.parent.name + " (DQN, discretised, evaluation)", np.load(p)))
+    for name, visits in sources[:6]:
+        used = np.flatnonzero(visits.sum(axis=1))
+        if used.size == 0:
+            continue
+        fig, ax = plt.subplots(figsize=(8, 3.4))
+        image = ax.imshow(np.log1p(visits[used].T), aspect="auto", interpolation="nearest", cmap="magma")
+        fig.colorbar(image, ax=ax, label="log(1 + visits)")
+        ax.set(xlabel=f"visited state (index into {visits.shape[0]} discretised states)", ylabel="action", title=name)
+        paths.append(_save(fig, plots / f"state_action_visits__{name.split(' ')[0]}.png"))
+    return paths
+
+
+def plot_training(out: Path, plots: Path, training: pd.DataFrame) -> list[Path]:
+    paths = []
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for run_id, rows in training.groupby("run_id"):
+        ax.hist(rows["return"], bins=40, alpha=0.5, label=run_id)
+    ax.set(xlabel="episode return", ylabel="training episodes", title="reward histogram (training)")
+    ax.legend(fontsize=6)
+    paths.append(_save(fig, plots / "reward_histogram.png"))
+
+    with_eps = training.dropna(subset=["epsilon"])
+    if len(with_eps):
+        fig, ax = plt.subplots(figsize=(6, 3.6))
+        for run_id, rows in with_eps.groupby("run_id"):
+            ax.plot(rows["episode"], rows["epsilon"], label=f"exploration, {run_id}")
+            ax.plot(rows["episode"], 1 - rows["epsilon"], "--", label=f"exploitation, {run_id}")
+        ax.set(xlabel="training episode", ylabel="probability", title="epsilon schedule: exploration vs exploitation")
+        ax.legend(fontsize=6)
+        paths.append(_save(fig, plots / "epsilon_schedule.png"))
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for run_id, rows in training.groupby("run_id"):
+        window = max(1, len(rows) // 30)
+        axes[0].plot(rows["episode"], rows["return"].rolling(window, min_periods=1).mean(), label=run_id)
+        axes[1].plot(rows["step"], rows["return"].cumsum(), label=run_id)
+    axes[0].set(xlabel="training episode", ylabel="return (moving average)", title="average reward over episodes")
+    axes[1].set(xlabel="env step", ylabel="cumulative return", title="cumulative reward")
+    axes[0].legend(fontsize=6)
+    paths.append(_save(fig, plots / "rewards_over_episodes.png"))
+
+    # training curves with 95% bands over seeds
+    training = training.copy()
+    parts = training["run_id"].str.split("__seed", regex=False)
+    training["group"], training["seed"] = parts.str[0], parts.str[1]
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for group, rows in training.groupby("group"):
+        bins = np.linspace(0, rows["step"].max(), 26)
+        rows = rows.assign(bin=np.digitize(rows["step"], bins))
+        per_seed = rows.groupby(["bin", "seed"])["return"].mean().reset_index()
+        stats = per_seed.groupby("bin")["return"].agg(["mean", "std", "count"])
+        x = bins[np.clip(stats.index.to_numpy() - 1, 0, len(bins) - 1)]
+        half = 1.96 * stats["std"].fillna(0) / np.sqrt(stats["count"])
+        ax.plot(x, stats["mean"], label=f"{group} ({rows['seed'].nunique()} seeds)")
+        ax.fill_between(x, stats["mean"] - half, stats["mean"] + half, alpha=0.2)
+    ax.set(xlabel="env step", ylabel="episode return", title="training curves (mean, 95% CI over seeds)")
+    ax.legend(fontsize=6)
+    paths.append(_save(fig, plots / "training_curves.png"))
+    return paths
+
+
+def plot_risk(plots: Path) -> Path:
+    params = RiskParams()
+    distances = np.linspace(0.1, 30.0, 300)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for speed in (2.0, 5.0, 8.0, 11.0, 14.0):
+        ax.plot(distances, [collision_risk(speed, d, 0.0, 0.0, params) for d in distances], label=f"{speed:g} m/s")
+    ax.set(xlabel="gap to the pedestrian's crossing line [m]", ylabel="collision risk (BTN)", title="collision risk vs speed and distance")
+    ax.legend(title="ego speed", fontsize=7)
+    return _save(fig, plots / "risk_vs_speed_distance.png")
+
+
+def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
+    groups = summary.groupby(["env_id", "agent"])
+    if summary["svo_deg"].nunique() < 2:
+        return None
+    panels = [
+        ("ego_travel_time_s_mean", "ego travel time [s]"),
+        ("ped_wait_s_mean", "pedestrian waiting [s]"),
+        ("min_distance_m_mean", "min distance [m]"),
+        ("collision_rate", "collision rate"),
+    ]
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.4))
+    for (env_id, agent), rows in groups:
+        rows = rows.sort_values("svo_deg")
+        for ax, (column, label) in zip(axes, panels):
+            if column == "collision_rate":
+                low, high = rows["collision_wilson_low"], rows["collision_wilson_high"]
+                ax.errorbar(rows["svo_deg"], rows[column], yerr=[rows[column] - low, high - rows[column]], marker="o", capsize=3, label=f"{agent} @ {env_id}")
+            else:
+                ci = rows[column.replace("_mean", "_ci95")].fillna(0)
+                ax.errorbar(rows["svo_deg"], rows[column], yerr=ci, marker="o", capsize=3, label=f"{agent} @ {env_id}")
+            ax.set(xlabel="SVO angle phi [deg]", ylabel=label)
+    axes[0].legend(fontsize=6)
+    fig.suptitle("SVO sweep: ego efficiency against pedestrian welfare")
+    return _save(fig, plots / "svo_sweep.png")
+
+
+def plot_results(out: Path) -> list[Path]:
+    out = Path(out)
+    if not out.is_dir():
+        raise ConfigError(f"results folder {out}: not found")
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    paths = [plot_risk(plots)]
+    training = _read(out / "training.csv")
+    if training is not None and len(training):
+        paths += plot_training(out, plots, training)
+    summary = _read(out / "summary.csv")
+    if summary is not None and len(summary):
+        sweep = plot_sweep(plots, summary)
+        paths += [sweep] if sweep else []
+    if (out / "cells").is_dir():
+        paths += plot_q_values(out, plots) + plot_positions(out, plots) + plot_visits(out, plots)
+    return paths

@@ -10,8 +10,8 @@ w(h)  = heading_weight_min + (1 - heading_weight_min) * |sin h|
 so a pedestrian crossing the car's path (h = +-90 deg) counts fully and one
 walking along it counts `heading_weight_min`. A collision lowers both terms, so
 the mixed collision penalty cos(phi) C_ego + sin(phi) C_ped is positive for
-every angle in [0, 90] deg, and down to phi = -atan(C_ego / C_ped)
-(-45 deg with the defaults C_ego = C_ped) on the competitive side.
+every angle in [0, 90] deg and, on the competitive side, down to
+phi = -atan(C_ego / C_ped): -63.4 deg with the defaults C_ego = 10, C_ped = 5.
 """
 
 from __future__ import annotations

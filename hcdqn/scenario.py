@@ -117,7 +117,7 @@ SCHEMA: dict[str, Any] = {
         "progress_weight": Field(0.1, "float", 0.0, 100.0, help="per step, times distance / (target speed * dt), capped at 1"),
         "time_penalty": Field(0.02, "float", 0.0, 100.0, help="per policy step"),
         "arrival_bonus": Field(1.0, "float", 0.0, 1000.0),
-        "ego_collision_penalty": Field(5.0, "float", 0.0, 1000.0),
+        "ego_collision_penalty": Field(10.0, "float", 0.0, 1000.0),
         "risk_weight": Field(0.5, "float", 0.0, 100.0, help="per policy step, times heading-weighted risk"),
         "wait_weight": Field(0.05, "float", 0.0, 100.0, help="per second of pedestrian waiting"),
         "ped_collision_penalty": Field(5.0, "float", 0.0, 1000.0),

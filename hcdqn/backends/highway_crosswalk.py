@@ -150,8 +150,8 @@ class CrosswalkRoad(Road):
         w = self.lane_width
         return w / 2 + CURB_OFFSET_M, -1.5 * w - CURB_OFFSET_M
 
-    def step(self, dt: float) -> None:
-        ego = self.vehicles[0]
+    def spawn_arrivals(self) -> None:
+        """Place the pedestrians whose arrival time has come at their curb."""
         while self.pending and self.pending[0].arrival_s <= self.time + 1e-9:
             spec = self.pending.pop(0)
             right, left = self.curbs()
@@ -159,6 +159,10 @@ class CrosswalkRoad(Road):
             ped = Pedestrian(self, spec, start, end)
             self.pedestrians.append(ped)
             self.objects.append(ped)
+
+    def step(self, dt: float) -> None:
+        ego = self.vehicles[0]
+        self.spawn_arrivals()
         for ped in self.pedestrians:
             ped.step(dt, ego, self.config)
         super().step(dt)
@@ -286,6 +290,7 @@ class CrosswalkEnv(AbstractEnv):
         self.road.vehicles.append(ego)
         self.vehicle = ego
         self._add_oncoming_traffic(cfg["traffic"]["oncoming_vehicles"], length, v_max)
+        self.road.spawn_arrivals()
 
     def _add_oncoming_traffic(self, count: int, length: float, v_max: float) -> None:
         if count == 0:

@@ -330,18 +330,18 @@ class SumoEnv(gym.Env):
     def _update_pedestrians(self, dt: float) -> None:
         person = self.sim.person
         present = set(person.getIDList())
-        front = self.s
+        now = self.sim.simulation.getTime() - self.t0
         for pid, p in self.peds.items():
-            if pid not in present:
-                continue
-            gap = p["line"] - front
+            gap = p["line"] - self.s
             if p["state"] == WAITING:
-                if accepts_gap(p["spec"], gap, self.speed, self.config["ego"]["length_m"], self.config):
+                if now < p["spec"].arrival_s - 1e-9:
+                    continue
+                if pid in present and accepts_gap(p["spec"], gap, self.speed, self.config["ego"]["length_m"], self.config):
                     person.removeStage(pid, 0)
                     p["state"] = CROSSING
                 else:
                     p["wait"] += dt
-            elif p["state"] == CROSSING:
+            elif p["state"] == CROSSING and pid in present:
                 hesitating = p["hesitation"] > 0 and time_to_arrival(gap, self.speed) < HESITATION_TTA_S
                 if hesitating:
                     p["hesitation"] -= dt
@@ -354,11 +354,13 @@ class SumoEnv(gym.Env):
     def read_snapshot(self) -> Snapshot:
         sim = self.sim
         present = set(sim.person.getIDList())
+        time_s = round(sim.simulation.getTime() - self.t0, 9)
         segment = self.path.project(*sim.vehicle.getPosition(EGO_ID))[2] if not self.arrived else len(self.path.seg_len) - 1
         ego_heading = self.path.heading(segment)
         pedestrians = []
         for pid, p in self.peds.items():
-            if pid not in present:
+            # a waiting pedestrian stands at its curb from its arrival time (SUMO inserts it a step later)
+            if p["state"] == WAITING and time_s < p["spec"].arrival_s - 1e-9 or p["state"] != WAITING and pid not in present:
                 continue
             if p["state"] == WAITING:
                 x, y = sim.simulation.convert2D(p["start"], p["start_pos"], 0)
@@ -385,7 +387,7 @@ class SumoEnv(gym.Env):
             )
         cfg = self.config["ego"]
         return Snapshot(
-            time_s=round(sim.simulation.getTime() - self.t0, 9),
+            time_s=time_s,
             ego=EgoState(self.s, self.speed, self.accel, ego_heading, cfg["length_m"], cfg["width_m"]),
             pedestrians=pedestrians,
             crosswalks=[(near, far) for _, near, far, *_ in self.crossings],

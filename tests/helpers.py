@@ -1,0 +1,22 @@
+"""Hand-built snapshots for the core tests."""
+
+import math
+
+from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
+from hcdqn.scenario import default_config
+
+
+def ego(s=100.0, speed=10.0, accel=0.0):
+    return EgoState(s=s, speed=speed, accel=accel, heading=0.0, length=4.5, width=1.8)
+
+
+def ped(pid="p", lon=10.0, lat=0.0, v_lon=0.0, v_lat=1.3, heading=math.pi / 2, state=CROSSING, wait=0.0):
+    return PedestrianState(pid, lon, lat, v_lon, v_lat, heading, state, wait)
+
+
+def snapshot(peds=(), s=100.0, speed=10.0, time_s=0.0, collision=False, accel=0.0):
+    return Snapshot(time_s, ego(s, speed, accel), list(peds), [(118.0, 122.0)], 200.0, collision)
+
+
+CONFIG = default_config()
+__all__ = ["CONFIG", "CROSSING", "DONE", "WAITING", "ego", "ped", "snapshot"]

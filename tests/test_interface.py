@@ -1,0 +1,89 @@
+import math
+
+import numpy as np
+import pytest
+
+from hcdqn.interface import (
+    EGO_FEATURES,
+    PEDESTRIAN_FEATURES,
+    action_space,
+    build_observation,
+    describe_observation,
+    observation_space,
+)
+from hcdqn.scenario import resolve_config
+from helpers import CONFIG, CROSSING, DONE, WAITING, ped, snapshot
+
+K = CONFIG["observation"]["pedestrians"]
+
+
+def slot(obs, i):
+    start = EGO_FEATURES + PEDESTRIAN_FEATURES * i
+    return obs[start : start + PEDESTRIAN_FEATURES]
+
+
+def test_spaces_shapes_and_bounds():
+    space = observation_space(CONFIG)
+    assert space.shape == (EGO_FEATURES + PEDESTRIAN_FEATURES * 4,)
+    assert space.dtype == np.float32 and np.all(space.low == -1) and np.all(space.high == 1)
+    assert action_space(CONFIG).n == 6
+    assert action_space(resolve_config({"action": {"accelerations_mps2": "paper"}})).n == 2
+    k8 = resolve_config({"observation": {"pedestrians": 8}})
+    assert observation_space(k8).shape == (4 + 9 * 8,)
+    assert len(describe_observation(4)) == space.shape[0]
+
+
+def test_pedestrian_straight_ahead_in_crosswalk():
+    obs = build_observation(snapshot([ped(lon=20.0, lat=0.0)], s=100.0, speed=10.0), CONFIG)
+    assert obs.dtype == np.float32 and observation_space(CONFIG).contains(obs)
+    assert obs[0] == pytest.approx(10.0 / 20.0)
+    assert obs[2] == pytest.approx(18.0 / 150.0) and obs[3] == pytest.approx(22.0 / 150.0)
+    f = slot(obs, 0)
+    assert f[0] == 1.0
+    assert f[1] == pytest.approx(20.0 / 150.0) and f[2] == pytest.approx(0.0)
+    assert f[4] == pytest.approx(1.3 / 3.0)
+    assert f[5] == pytest.approx(0.0, abs=1e-6) and f[6] == pytest.approx(1.0)
+    assert f[7] == 1.0  # route position 120 is inside [118, 122]
+    assert f[8] == pytest.approx(2.0 / 10.0)  # 20 m at 10 m/s
+    assert np.all(obs[EGO_FEATURES + PEDESTRIAN_FEATURES :] == 0)
+
+
+def test_pedestrian_behind_the_car():
+    obs = build_observation(snapshot([ped(lon=-8.0, lat=0.0, state=DONE)], s=130.0), CONFIG)
+    f = slot(obs, 0)
+    assert f[0] == 1.0 and f[1] == pytest.approx(-8.0 / 150.0)
+    assert f[7] == 0.0 and f[8] == 1.0  # passed: never reached again
+    assert obs[2] == 1.0 and obs[3] == 1.0  # no crosswalk left ahead of the car's rear
+
+
+def test_pedestrian_waiting_at_the_curb():
+    obs = build_observation(snapshot([ped(lon=20.0, lat=-2.35, v_lat=0.0, state=WAITING, wait=3.0)]), CONFIG)
+    f = slot(obs, 0)
+    assert f[0] == 1.0 and f[2] == pytest.approx(-0.235)
+    assert f[3] == 0.0 and f[4] == 0.0 and f[7] == 0.0
+
+
+def test_no_pedestrians_all_zero_padding():
+    obs = build_observation(snapshot([]), CONFIG)
+    assert np.all(obs[EGO_FEATURES:] == 0)
+    stopped = build_observation(snapshot([ped(lon=5.0)], speed=0.0), CONFIG)
+    assert slot(stopped, 0)[8] == 1.0  # a standing car never arrives
+
+
+def test_more_than_k_pedestrians_keeps_the_nearest_sorted():
+    peds = [ped(pid=f"p{i}", lon=float(d), lat=1.0) for i, d in enumerate([50, 5, 30, 10, 70, 2])]
+    obs = build_observation(snapshot(peds), CONFIG)
+    lons = [slot(obs, i)[1] * 150.0 for i in range(K)]
+    assert lons == pytest.approx([2, 5, 10, 30])
+
+
+def test_values_are_clipped_into_the_box():
+    obs = build_observation(snapshot([ped(lon=900.0, lat=-50.0, v_lat=-20.0)], speed=80.0, accel=-30.0), CONFIG)
+    assert observation_space(CONFIG).contains(obs)
+    assert obs[0] == 1.0 and obs[1] == -1.0 and slot(obs, 0)[2] == -1.0
+
+
+def test_heading_relative_encoding():
+    obs = build_observation(snapshot([ped(heading=math.pi)]), CONFIG)
+    assert slot(obs, 0)[5] == pytest.approx(-1.0) and slot(obs, 0)[6] == pytest.approx(0.0, abs=1e-6)
+    assert math.isfinite(float(obs.sum()))

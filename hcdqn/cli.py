@@ -204,7 +204,8 @@ def cmd_evaluate(args) -> None:
     _, policy = load_policy(run_dir, *spaces)
     out = ensure_writable(Path(args.out))
     native = cell["agent"] == "native"
-    label = cell["agent"] if args.env == cell["env_id"] else f"{cell['agent']}<-{cell['env_id']}"
+    name = f"{cell['agent']}[{cell['variant']}]" if cell.get("variant") else cell["agent"]
+    label = name if args.env == cell["env_id"] else f"{name}<-{cell['env_id']}"
     writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
     for i, metrics in enumerate(evaluate(policy, args.env, config, args.episodes, native)):
         writer.write(

@@ -53,10 +53,15 @@ class Cell:
     svo_deg: float
     seed: int
     eval_envs: tuple[str, ...] = ()
+    variant: str = ""  # a named set of hyperparameter overrides (spec ``variants``)
+
+    @property
+    def label(self) -> str:
+        return f"{self.agent}[{self.variant}]" if self.variant else self.agent
 
     @property
     def run_id(self) -> str:
-        return f"{self.env_id}__{self.agent}__svo{self.svo_deg:g}__seed{self.seed}"
+        return f"{self.env_id}__{self.label}__svo{self.svo_deg:g}__seed{self.seed}"
 
 
 @dataclass
@@ -73,6 +78,7 @@ class ExperimentSpec:
     scenario: dict = field(default_factory=dict)  # config overrides for every env
     dqn: dict = field(default_factory=dict)
     qlearning: dict = field(default_factory=dict)
+    variants: list[dict] = field(default_factory=list)  # [{name, dqn = {...}, qlearning = {...}}], learning agents only
     description: str = ""
 
     def validate(self) -> ExperimentSpec:
@@ -95,8 +101,16 @@ class ExperimentSpec:
             unknown = set(cell) - {"agent", "svo"}
             if unknown:
                 raise ConfigError(f"unknown key 'cells.{sorted(unknown)[0]}'; allowed: agent, svo")
-        DQNConfig.from_dict({**self.dqn, "total_steps": max(1, self.train_steps)})
-        _qlearning_config(self.qlearning, max(1, self.train_steps), 0)
+        names = set()
+        for variant in self.variants:
+            unknown = set(variant) - {"name", "dqn", "qlearning"}
+            if unknown or not isinstance(variant.get("name"), str) or variant["name"] in names:
+                key = sorted(unknown)[0] if unknown else "name"
+                raise ConfigError(f"variants.{key} is invalid; allowed: a unique name plus dqn and qlearning tables")
+            names.add(variant["name"])
+        for variant in [{}, *self.variants]:
+            DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
+            _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
         for env_id in self.envs:
             env_config(env_id, self.scenario, 0.0)  # validates the scenario overrides
         for cell in self.expand():
@@ -108,12 +122,19 @@ class ExperimentSpec:
         pairs = [(c["agent"], parse_svo(c.get("svo", 0.0), "cells.svo")) for c in self.cells] or [
             (a, s) for a in self.agents for s in self.svo
         ]
+        variants = [v["name"] for v in self.variants] or [""]
         return [
-            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,))
+            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant if agent in LEARNING_AGENTS else "")
             for env_id in self.envs
             for agent, svo in pairs
+            for variant in (variants if agent in LEARNING_AGENTS else [""])
             for seed in self.seeds
         ]
+
+    def overrides(self, cell: Cell, agent: str) -> dict:
+        """The hyperparameter overrides of `agent` ("dqn" or "qlearning") for `cell`."""
+        variant = next((v for v in self.variants if v["name"] == cell.variant), {})
+        return {**getattr(self, agent), **variant.get(agent, {})}
 
 
 def load_spec(path: str | Path) -> ExperimentSpec:
@@ -227,7 +248,7 @@ def run_cell(cell: Cell, spec: ExperimentSpec, out: Path, progress: Callable[[in
         probe.close()
         run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
         if cell.agent == "dqn":
-            cfg = DQNConfig.from_dict({**spec.dqn, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+            cfg = DQNConfig.from_dict({**spec.overrides(cell, "dqn"), "total_steps": max(1, spec.train_steps), "seed": cell.seed})
             run_info["dqn"] = asdict(cfg)
             envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=False)
             try:
@@ -244,7 +265,7 @@ def run_cell(cell: Cell, spec: ExperimentSpec, out: Path, progress: Callable[[in
             finally:
                 envs.close()
         elif cell.agent == "qlearning":
-            qcfg = _qlearning_config(spec.qlearning, max(1, spec.train_steps), cell.seed)
+            qcfg = _qlearning_config(spec.overrides(cell, "qlearning"), max(1, spec.train_steps), cell.seed)
             run_info["qlearning"] = asdict(qcfg)
             env = make_env(cell.env_id, config)
             try:
@@ -266,7 +287,7 @@ def run_cell(cell: Cell, spec: ExperimentSpec, out: Path, progress: Callable[[in
         episode_rows = []
         for eval_env in cell.eval_envs:
             eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
-            label = cell.agent if eval_env == cell.env_id else f"{cell.agent}<-{cell.env_id}"
+            label = cell.label if eval_env == cell.env_id else f"{cell.label}<-{cell.env_id}"
             for i, metrics in enumerate(evaluate(policy, eval_env, eval_config, spec.eval_episodes, native, cell_dir)):
                 episode_rows.append(
                     {"run_id": cell.run_id, "env_id": eval_env, "backend": BACKENDS[eval_env], "agent": label,

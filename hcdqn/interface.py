@@ -135,19 +135,17 @@ def build_observation(snapshot: Snapshot, config: dict) -> np.ndarray:
     d_scale, lat_scale = cfg["distance_scale_m"], cfg["lateral_scale_m"]
     v_scale, t_scale = cfg["ped_speed_scale_mps"], cfg["time_scale_s"]
     ego = snapshot.ego
-    obs = np.zeros(observation_size(k), dtype=np.float32)
-    obs[0] = _clip(ego.speed / cfg["speed_scale_mps"])
-    obs[1] = _clip(ego.accel / cfg["accel_scale_mps2"])
     zone = next_crosswalk(snapshot)
-    if zone is None:
-        obs[2] = obs[3] = 1.0
-    else:
-        obs[2] = _clip((zone[0] - ego.s) / d_scale)
-        obs[3] = _clip((zone[1] - ego.s) / d_scale)
-    for i, ped in enumerate(sorted_pedestrians(snapshot)[:k]):
+    values = [
+        _clip(ego.speed / cfg["speed_scale_mps"]),
+        _clip(ego.accel / cfg["accel_scale_mps2"]),
+        1.0 if zone is None else _clip((zone[0] - ego.s) / d_scale),
+        1.0 if zone is None else _clip((zone[1] - ego.s) / d_scale),
+    ]
+    nearest = sorted_pedestrians(snapshot)[:k]
+    for ped in nearest:
         tta = time_to_arrival(ped.lon, ego.speed, ego.length)
-        j = EGO_FEATURES + PEDESTRIAN_FEATURES * i
-        obs[j : j + PEDESTRIAN_FEATURES] = (
+        values += (
             1.0,
             _clip(ped.lon / d_scale),
             _clip(ped.lat / lat_scale),
@@ -156,9 +154,10 @@ def build_observation(snapshot: Snapshot, config: dict) -> np.ndarray:
             math.cos(ped.heading_rel),
             math.sin(ped.heading_rel),
             1.0 if in_crosswalk(ped, snapshot) else 0.0,
-            1.0 if math.isinf(tta) else _clip(tta / t_scale),
+            1.0 if tta == math.inf else _clip(tta / t_scale),
         )
-    return obs
+    values += [0.0] * (PEDESTRIAN_FEATURES * (k - len(nearest)))
+    return np.array(values, dtype=np.float32)
 
 
 def describe_observation(k: int) -> list[str]:

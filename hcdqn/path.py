@@ -1,41 +1,59 @@
-"""The ego's route as a polyline: world (x, y) <-> route frame (s, lateral)."""
+"""The ego's route as a polyline: world (x, y) <-> route frame (s, lateral).
+
+Plain Python over a handful of segments: faster than numpy at this size."""
 
 from __future__ import annotations
 
+import bisect
 import math
-
-import numpy as np
 
 
 class RoutePath:
     """A polyline route. ``s`` is the distance along it; lateral is positive to the left."""
 
     def __init__(self, points) -> None:
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[0] < 2 or pts.shape[1] != 2:
-            raise ValueError("a route needs at least two (x, y) points")
-        seg = np.diff(pts, axis=0)
-        self.points = pts
-        self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
-        self.seg_dir = seg / self.seg_len[:, None]
-        self.seg_start_s = np.concatenate([[0.0], np.cumsum(self.seg_len)[:-1]])
-        self.length = float(self.seg_len.sum())
+        pts = [(float(x), float(y)) for x, y in points]
+        segments = []
+        for (x0, y0), (x1, y1) in zip(pts, pts[1:]):
+            length = math.hypot(x1 - x0, y1 - y0)
+            if length <= 1e-9:
+                continue
+            dx, dy = (x1 - x0) / length, (y1 - y0) / length
+            if segments and abs(segments[-1][2] - dx) < 1e-9 and abs(segments[-1][3] - dy) < 1e-9:
+                sx, sy, _, _, previous = segments[-1]  # colinear: extend the previous segment
+                segments[-1] = (sx, sy, dx, dy, previous + length)
+            else:
+                segments.append((x0, y0, dx, dy, length))
+        if not segments:
+            raise ValueError("a route needs at least two distinct (x, y) points")
+        self.segments = segments
+        self.seg_start_s = []
+        total = 0.0
+        for seg in segments:
+            self.seg_start_s.append(total)
+            total += seg[4]
+        self.length = total
 
     def project(self, x: float, y: float) -> tuple[float, float, int]:
         """(s, lateral, segment index) of the closest point on the route."""
-        rel = np.array([x, y]) - self.points[:-1]
-        along = np.clip(np.einsum("ij,ij->i", rel, self.seg_dir), 0.0, self.seg_len)
-        foot = self.points[:-1] + self.seg_dir * along[:, None]
-        i = int(np.argmin(np.hypot(*(np.array([x, y]) - foot).T)))
-        d = self.seg_dir[i]
-        lateral = d[0] * rel[i, 1] - d[1] * rel[i, 0]
-        return float(self.seg_start_s[i] + along[i]), float(lateral), i
+        best = (math.inf, 0.0, 0.0, 0)
+        for i, (x0, y0, dx, dy, length) in enumerate(self.segments):
+            rx, ry = x - x0, y - y0
+            along = min(max(rx * dx + ry * dy, 0.0), length)
+            dist2 = (rx - dx * along) ** 2 + (ry - dy * along) ** 2
+            if dist2 < best[0]:
+                best = (dist2, along, dx * ry - dy * rx, i)
+        _, along, lateral, i = best
+        return self.seg_start_s[i] + along, lateral, i
+
+    def segment_at(self, s: float) -> int:
+        return max(0, min(len(self.segments) - 1, bisect.bisect_right(self.seg_start_s, s) - 1))
 
     def heading(self, segment: int) -> float:
-        d = self.seg_dir[segment]
-        return math.atan2(d[1], d[0])
+        _, _, dx, dy, _ = self.segments[segment]
+        return math.atan2(dy, dx)
 
     def to_frame(self, segment: int, vx: float, vy: float) -> tuple[float, float]:
         """A world vector in the route frame of `segment`: (along, left)."""
-        d = self.seg_dir[segment]
-        return d[0] * vx + d[1] * vy, d[0] * vy - d[1] * vx
+        _, _, dx, dy, _ = self.segments[segment]
+        return dx * vx + dy * vy, dx * vy - dy * vx

@@ -70,7 +70,8 @@ def compute_reward(
         - w["ego_collision_penalty"] * collision
     )
     risks = pedestrian_risks(current, params)
-    weighted = sum(r * heading_weight(p.heading_rel, w["heading_weight_min"]) for r, p in zip(risks, current.pedestrians))
+    w_min = w["heading_weight_min"]
+    weighted = sum(r * (w_min + (1.0 - w_min) * abs(math.sin(p.heading_rel))) for r, p in zip(risks, current.pedestrians) if r)
     r_ped = (
         -w["risk_weight"] * weighted
         - w["wait_weight"] * added_waiting(previous, current)

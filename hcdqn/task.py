@@ -3,6 +3,7 @@ termination, ``info`` and episode metrics out."""
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,12 +41,13 @@ class CrossingTask:
 
     def acceleration(self, action) -> float:
         """The acceleration [m/s^2] of a discrete action, with a one-line error for a bad one."""
-        n = len(self.accelerations)
-        if isinstance(action, np.ndarray) and action.shape == ():
-            action = action.item()
-        if not isinstance(action, (int, np.integer)) or isinstance(action, bool) or not 0 <= action < n:
-            raise ConfigError(f"action = {action!r} is invalid; allowed: an integer in [0, {n - 1}]")
-        return self.accelerations[int(action)]
+        try:
+            index = operator.index(action)  # ints, numpy integers and 0-d integer arrays
+        except TypeError:
+            index = -1
+        if not 0 <= index < len(self.accelerations) or action is True or action is False:
+            raise ConfigError(f"action = {action!r} is invalid; allowed: an integer in [0, {len(self.accelerations) - 1}]")
+        return self.accelerations[index]
 
     def observe(self, snapshot: Snapshot) -> np.ndarray:
         return build_observation(snapshot, self.config)

@@ -192,6 +192,7 @@ class SumoEnv(gym.Env):
             other = next(e for e in crossed if e != right)
             self.crossings.append((edge, s - width / 2, s + width / 2, s, right, other))
         self.crossings.sort(key=lambda c: c[1])
+        self.zones = [(near, far) for _, near, far, *_ in self.crossings]
         if not self.crossings:
             raise ConfigError(f"sumo.net = {self.config['sumo']['net']!r}: no crossing lies on the ego's route {self.route_edges}")
 
@@ -244,7 +245,7 @@ class SumoEnv(gym.Env):
                 "slowed": False,
                 "goal": goal,
                 "start": start,
-                "start_pos": start_pos,
+                "curb_xy": sim.simulation.convert2D(start, start_pos, 0),
                 "facing": 1.0 if spec.side > 0 else -1.0,
             }
 
@@ -283,6 +284,7 @@ class SumoEnv(gym.Env):
         self._add_ego(speed)
         self.sim.simulationStep()  # insert the ego
         self.t0 = self.sim.simulation.getTime()
+        self.time, self.sim_steps = 0.0, 0  # since the ego's insertion
         self._add_pedestrians(specs)
         self._add_background(self.config["sumo"]["background_vehicles"])
         self.sim.vehicle.setSpeedMode(EGO_ID, 0 if self.config["sumo"]["driver"] == "rl" else 31)
@@ -304,6 +306,8 @@ class SumoEnv(gym.Env):
                 new_speed = min(self.v_max, max(0.0, self.speed + accel * dt))
                 sim.vehicle.setSpeed(EGO_ID, new_speed)
             sim.simulationStep()
+            self.sim_steps += 1
+            self.time = round(self.sim_steps * dt, 9)
             self._read_ego(dt)
             if self.arrived or self._collision():
                 break
@@ -312,11 +316,12 @@ class SumoEnv(gym.Env):
 
     def _read_ego(self, dt: float) -> None:
         vehicle = self.sim.vehicle
-        if EGO_ID not in vehicle.getIDList():
+        try:
+            speed = vehicle.getSpeed(EGO_ID)
+        except self.sim.TraCIException:
             self.arrived = True  # SUMO removes a vehicle at the end of its route
             self.s = max(self.s + self.speed * dt, self.route_length)
             return
-        speed = vehicle.getSpeed(EGO_ID)
         self.accel, self.speed = (speed - self.speed) / dt, speed
         self.s = self.config["ego"]["start_m"] + vehicle.getDistance(EGO_ID)
 
@@ -329,8 +334,8 @@ class SumoEnv(gym.Env):
 
     def _update_pedestrians(self, dt: float) -> None:
         person = self.sim.person
-        present = set(person.getIDList())
-        now = self.sim.simulation.getTime() - self.t0
+        present = person.getIDList()
+        now = self.time
         for pid, p in self.peds.items():
             gap = p["line"] - self.s
             if p["state"] == WAITING:
@@ -353,17 +358,16 @@ class SumoEnv(gym.Env):
 
     def read_snapshot(self) -> Snapshot:
         sim = self.sim
-        present = set(sim.person.getIDList())
-        time_s = round(sim.simulation.getTime() - self.t0, 9)
-        segment = self.path.project(*sim.vehicle.getPosition(EGO_ID))[2] if not self.arrived else len(self.path.seg_len) - 1
-        ego_heading = self.path.heading(segment)
+        present = sim.person.getIDList()
+        time_s = self.time
+        ego_heading = self.path.heading(self.path.segment_at(self.s))
         pedestrians = []
         for pid, p in self.peds.items():
             # a waiting pedestrian stands at its curb from its arrival time (SUMO inserts it a step later)
             if p["state"] == WAITING and time_s < p["spec"].arrival_s - 1e-9 or p["state"] != WAITING and pid not in present:
                 continue
             if p["state"] == WAITING:
-                x, y = sim.simulation.convert2D(p["start"], p["start_pos"], 0)
+                x, y = p["curb_xy"]
                 speed, heading = 0.0, None
             else:
                 x, y = sim.person.getPosition(pid)
@@ -390,7 +394,7 @@ class SumoEnv(gym.Env):
             time_s=time_s,
             ego=EgoState(self.s, self.speed, self.accel, ego_heading, cfg["length_m"], cfg["width_m"]),
             pedestrians=pedestrians,
-            crosswalks=[(near, far) for _, near, far, *_ in self.crossings],
+            crosswalks=self.zones,
             route_length=self.route_length,
             collision=self.collided,
         )

@@ -1,0 +1,188 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from hcdqn.agents.dqn import (
+    DQNAgent,
+    DQNConfig,
+    ReplayBuffer,
+    epsilon_at,
+    make_vector_env,
+    td_targets,
+    train,
+)
+from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
+from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
+from hcdqn.errors import ConfigError
+from hcdqn.interface import build_observation
+from hcdqn.scenario import default_config
+from helpers import CROSSING, DONE, WAITING, ped, snapshot
+
+CONFIG = default_config()
+
+
+class Chain(gym.Env):
+    """A deterministic chain: action 1 moves right, 0 stays; +1 at the end (terminal), -0.01 per step."""
+
+    def __init__(self, n=6):
+        self.n = n
+        self.observation_space = gym.spaces.Box(0.0, 1.0, shape=(n,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+
+    def _obs(self):
+        o = np.zeros(self.n, dtype=np.float32)
+        o[self.pos] = 1.0
+        return o
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos, self.t = 0, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos = min(self.n - 1, self.pos + int(action))
+        self.t += 1
+        done = self.pos == self.n - 1
+        return self._obs(), 1.0 if done else -0.01, done, self.t >= 30, {}
+
+
+def test_dqn_learns_a_short_chain():
+    cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
+                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1)  # fmt: skip
+    agent = train(make_vector_env([Chain]), cfg)
+    env = Chain()
+    obs, _ = env.reset()
+    for _ in range(5):
+        obs, reward, terminated, _, _ = env.step(agent.act(obs))
+    assert terminated and reward == 1.0
+    assert agent.step >= 2500 and agent.updates > 0
+
+
+def test_bootstrapping_on_truncation_but_not_termination():
+    rewards = torch.tensor([1.0, 1.0])
+    next_q = torch.tensor([[2.0, 5.0], [2.0, 5.0]])
+    terminated = torch.tensor([1.0, 0.0])  # a truncated transition stores terminated = 0
+    assert td_targets(rewards, next_q, terminated, 0.9).tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5.0])
+    online = torch.tensor([[3.0, 1.0], [3.0, 1.0]])  # double DQN: the online net picks action 0
+    assert td_targets(rewards, next_q, terminated, 0.9, online).tolist() == pytest.approx([1.0, 1.0 + 0.9 * 2.0])
+
+
+def test_trainer_stores_the_final_observation_and_only_termination():
+    class Stub(Chain):
+        def step(self, action):
+            obs, r, term, trunc, info = super().step(1)
+            return obs, r, term, self.t >= 2, info  # truncates after 2 steps, before the chain's end
+
+    cfg = DQNConfig(total_steps=6, learning_starts=100, buffer_size=16, seed=0)
+    agent = train(make_vector_env([lambda: Stub(n=10)]), cfg)
+    buf = agent.buffer
+    assert buf.size == 6 and not buf.terminated[:6].any()  # truncation is not termination
+    # the second transition of each episode ends in the true last state (pos 2), not the reset state
+    assert buf.next_obs[1].argmax() == 2 and buf.obs[2].argmax() == 0
+
+
+def test_checkpoint_round_trip_and_resume(tmp_path):
+    cfg = DQNConfig(total_steps=600, learning_starts=100, hidden_sizes=(16,), seed=3, save_buffer=True)
+    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt")
+    loaded = DQNAgent.load(tmp_path / "a.pt")
+    probes = np.eye(6, dtype=np.float32)
+    assert np.array_equal(agent.act(probes), loaded.act(probes))
+    assert loaded.step == agent.step == 600 and loaded.epsilon == pytest.approx(agent.epsilon)
+    assert loaded.buffer.size == agent.buffer.size
+    resumed = train(make_vector_env([Chain]), DQNConfig(**{**cfg.__dict__, "total_steps": 900}), agent=loaded)
+    assert resumed.step == 900 and resumed.updates > agent.updates
+
+
+def test_checkpoint_errors(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ConfigError, match="corrupt or unreadable"):
+        DQNAgent.load(bad)
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(hidden_sizes=(8,)))
+    agent.save(tmp_path / "ok.pt")
+    with pytest.raises(ConfigError, match=r"observation shape \(6,\) does not match the env's \(40,\)"):
+        DQNAgent.load(tmp_path / "ok.pt", gym.spaces.Box(-1, 1, (40,), np.float32), gym.spaces.Discrete(2))
+    with pytest.raises(ConfigError, match="file not found"):
+        DQNAgent.load(tmp_path / "missing.pt")
+
+
+def test_config_validation_and_schedules():
+    with pytest.raises(ConfigError, match="dqn.activation = 'gelu' is invalid"):
+        DQNConfig.from_dict({"activation": "gelu"})
+    with pytest.raises(ConfigError, match="unknown key 'dqn.lr'"):
+        DQNConfig.from_dict({"lr": 1e-3})
+    cfg = DQNConfig(total_steps=1000, exploration_fraction=0.5)
+    assert epsilon_at(cfg, 0) == 1.0 and epsilon_at(cfg, 250) == pytest.approx(0.525)
+    assert epsilon_at(cfg, 900) == pytest.approx(0.05)
+    exp = DQNConfig(epsilon_schedule="exponential", epsilon_decay=0.01)
+    assert epsilon_at(exp, 100) == pytest.approx(0.05 + 0.95 * np.exp(-1))
+    sig = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(activation="sigmoid", optimizer="sgd"))
+    assert isinstance(sig.optimizer, torch.optim.SGD) and isinstance(sig.q.net[1], torch.nn.Sigmoid)
+
+
+def test_replay_buffer_ring_and_sampling():
+    buf = ReplayBuffer(4, 2, seed=0)
+    for i in range(6):
+        buf.add(np.full((1, 2), i), np.full((1, 2), i + 1), [i % 2], [float(i)], [0.0])
+    assert buf.size == 4 and sorted(buf.rewards.tolist()) == [2.0, 3.0, 4.0, 5.0]
+    obs, actions, rewards, next_obs, terminated = buf.sample(32)
+    assert obs.shape == (32, 2) and np.all(next_obs[:, 0] == obs[:, 0] + 1)
+
+
+def test_qlearning_converges_on_a_tiny_mdp():
+    """Two states; in state 0 action 1 pays 1 and ends; action 0 pays 0 and stays. Optimal: action 1."""
+    agent = TabularQAgent(CONFIG, 2, QLearningConfig(learning_rate=0.5, gamma=0.9))
+    s0 = build_observation(snapshot([]), CONFIG)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = int(rng.integers(2))
+        agent.learn(s0, a, 1.0 if a == 1 else 0.0, s0, terminated=a == 1)
+    state = agent.state(s0)
+    assert agent.act(s0) == 1
+    assert agent.q[state, 1] == pytest.approx(1.0, abs=1e-3)
+    assert agent.q[state, 0] == pytest.approx(0.9, abs=0.05)
+    assert agent.visits[state].sum() == 200
+
+
+def test_discretisation_separates_situations():
+    agent = TabularQAgent(CONFIG, 6, QLearningConfig())
+    states = {
+        agent.state(build_observation(snapshot([], speed=s, s=pos), CONFIG))
+        for s in (0.0, 12.0)
+        for pos in (20.0, 110.0)
+    }
+    assert len(states) == 4
+    assert 0 <= max(states) < agent.n_states
+
+
+def obs_of(*peds, speed=10.0, s=100.0):
+    return build_observation(snapshot(list(peds), speed=speed, s=s), CONFIG)
+
+
+def test_constant_rule_never_yields():
+    rule = ConstantSpeedPolicy(CONFIG)
+    assert CONFIG["action"]["accelerations_mps2"][rule.act(obs_of(ped(lon=5.0)))] == 0.0
+
+
+def test_ttc_rule():
+    rule = TTCPolicy(CONFIG, ttc_threshold_s=3.0)
+    accel = CONFIG["action"]["accelerations_mps2"]
+    assert accel[rule.act(obs_of(ped(lon=20.0, lat=0.0)))] == -6.0  # 2 s to collision
+    assert accel[rule.act(obs_of(ped(lon=50.0, lat=0.0)))] > 0  # 5 s: drive on toward the target speed
+    assert accel[rule.act(obs_of(ped(lon=20.0, lat=5.0, v_lat=1.3, heading=1.57, state=DONE)))] >= 0  # walking away
+
+
+def test_yield_rule():
+    rule = YieldPolicy(CONFIG)
+    accel = CONFIG["action"]["accelerations_mps2"]
+    on_crosswalk = ped(lon=20.0, lat=0.0, state=CROSSING)
+    assert accel[rule.act(obs_of(on_crosswalk, s=100.0))] < 0  # 18 m to the near edge at 10 m/s: brake
+    assert accel[rule.act(obs_of(on_crosswalk, s=40.0))] >= 0  # far away: no need to brake yet
+    waiting = ped(lon=20.0, lat=-2.35, v_lat=0.0, state=WAITING)
+    assert accel[rule.act(obs_of(waiting, s=100.0))] < 0  # about to step on
+    along = ped(lon=20.0, lat=-2.35, v_lon=1.3, v_lat=0.0, heading=0.0, state=DONE)
+    assert accel[rule.act(obs_of(along, s=100.0))] >= 0  # walking along the sidewalk: proceed
+    assert accel[rule.act(obs_of(on_crosswalk, s=100.0, speed=0.0))] == 1.0  # standing far from the line: creep up
+    assert accel[rule.act(obs_of(ped(lon=3.0), s=116.0, speed=0.0))] == 0.0  # at the line: stay
+    assert accel[rule.act(obs_of(s=100.0))] >= 0  # nobody there

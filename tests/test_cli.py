@@ -1,0 +1,92 @@
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from hcdqn.cli import main
+from hcdqn.metrics import METRIC_NAMES
+from hcdqn.results import summary_columns
+
+EPISODE_COLUMNS = ["run_id", "env_id", "backend", "agent", "svo_deg", "seed", "episode", *METRIC_NAMES]
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    cmd = [sys.executable, "-m", "hcdqn.cli", "compare", "--agents", "dqn,yield", "--svo", "egoistic,45",
+           "--steps", "300", "--episodes", "2", "--out", str(out), "--no-progress"]  # fmt: skip
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    return out, result.stdout
+
+
+def test_smoke_run_writes_the_documented_columns(smoke):
+    out, stdout = smoke
+    episodes = pd.read_csv(out / "episodes.csv")
+    assert list(episodes.columns) == EPISODE_COLUMNS
+    assert len(episodes) == 2 * 2 * 2  # agents x angles x episodes
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary.columns) == summary_columns()
+    assert set(summary["svo_deg"]) == {0.0, 45.0} and set(summary["n"]) == {2}
+    training = pd.read_csv(out / "training.csv")
+    assert list(training.columns) == ["run_id", "step", "episode", "return", "collision", "length", "epsilon", "loss", "q_mean"]
+    assert set(training["run_id"]) == {"crosswalk-v0__dqn__svo0__seed0", "crosswalk-v0__dqn__svo45__seed0"}
+    config = json.loads((out / "config.json").read_text())
+    assert "git_commit" in config and config["versions"]["torch"]
+    assert "collision" in stdout and "yield" in stdout
+
+
+def test_plot_makes_non_empty_pngs(smoke):
+    out, _ = smoke
+    assert main(["plot", str(out)]) == 0
+    pngs = sorted((out / "plots").glob("*.png"))
+    names = {p.name.split("__")[0] for p in pngs}
+    for expected in ("q_values_vs_distance", "positions_over_time", "state_action_visits", "reward_histogram",
+                     "risk_vs_speed_distance", "epsilon_schedule", "value_function", "rewards_over_episodes",
+                     "svo_sweep.png", "training_curves.png"):  # fmt: skip
+        assert any(n.startswith(expected.replace(".png", "")) for n in names), expected
+    assert all(p.stat().st_size > 5000 for p in pngs)
+
+
+def test_evaluate_a_highway_run_on_the_sumo_crosswalk(smoke, tmp_path):
+    out, _ = smoke
+    run = out / "cells" / "crosswalk-v0__dqn__svo45__seed0"
+    assert main(["evaluate", str(run), "--env", "sumo-crosswalk-v0", "--episodes", "2", "--out", str(tmp_path)]) == 0
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
+    assert list(episodes.columns) == EPISODE_COLUMNS
+    assert set(episodes["env_id"]) == {"sumo-crosswalk-v0"} and set(episodes["agent"]) == {"dqn<-crosswalk-v0"}
+
+
+def test_bad_spec_gets_one_line_error(tmp_path, capsys):
+    spec = tmp_path / "bad.toml"
+    spec.write_text('envs = ["crosswalk-v0"]\nagents = ["dqn"]\nsvo = [120]\n')
+    assert main(["run", str(spec), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "hcdqn: error: svo = 120 is invalid; allowed: degrees in [-90, 90] or one of competitive, egoistic, prosocial, altruistic"
+    spec.write_text('envs = ["crosswalk-v0"]\nagent = ["dqn"]\n')
+    assert main(["run", str(spec), "--out", str(tmp_path / "r")]) == 2
+    assert "unknown key 'agent' in bad.toml" in capsys.readouterr().err
+
+
+def test_cli_flag_errors_are_one_line(tmp_path, capsys):
+    assert main(["compare", "--env", "nowhere-v0", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    assert main(["compare", "--agents", "native", "--out", str(tmp_path)]) == 2
+    assert "agent = 'native' is invalid on crosswalk-v0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["compare", "--episodes", "many", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_shipped_experiment_specs_are_valid():
+    from pathlib import Path
+
+    from hcdqn.experiment import load_spec
+
+    specs = sorted((Path(__file__).parent.parent / "experiments").glob("*.toml"))
+    assert {"paper_table2.toml", "svo_sweep.toml", "hyperparams.toml", "transfer.toml"} <= {p.name for p in specs}
+    for path in specs:
+        assert load_spec(path).expand()

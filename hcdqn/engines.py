@@ -8,7 +8,9 @@ process), so SUMO cells parallelise safely. A failing cell is retried
 from __future__ import annotations
 
 import multiprocessing
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import os
+import signal
+from multiprocessing import connection
 from pathlib import Path
 
 import pandas as pd
@@ -18,13 +20,26 @@ from hcdqn.errors import ConfigError, require_extra
 from hcdqn.experiment import Cell, ExperimentRunner, ExperimentSpec, format_error, run_cell
 
 ENGINES = ("local", "ray")
+FAULT_KILL_AGENT_ENV = "HCDQN_FAULT_KILL_AGENT"  # a local worker of this agent kills itself (tests only)
 
 
-def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str) -> dict:
+def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = False) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    return run_cell(cell, spec, Path(out))
+    return run_cell(cell, spec, Path(out), resume=resume)
+
+
+def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn) -> None:
+    """A local worker process: runs one cell and sends back ("ok", result) or ("error", message)."""
+    if os.environ.get(FAULT_KILL_AGENT_ENV) == cell.agent:
+        os.kill(os.getpid(), signal.SIGKILL)  # fault injection, for the tests of worker death
+    try:
+        conn.send(("ok", _cell_worker(cell, spec, out, resume)))
+    except BaseException as exc:  # reported to the parent, which records or retries it
+        conn.send(("error", format_error(exc)))
+    finally:
+        conn.close()
 
 
 def run_experiment(
@@ -53,7 +68,7 @@ def run_experiment(
         elif workers == 1:
             _run_inline(runner, retries, bar, show_progress)
         else:
-            _run_pool(runner, retries, workers, bar)
+            _run_processes(runner, retries, workers, bar)
     finally:
         bar.close()
         summary = runner.finish()
@@ -65,7 +80,7 @@ def _run_inline(runner: ExperimentRunner, retries: int, bar, show_progress: bool
         for attempt in range(retries + 1):
             steps = tqdm(total=runner.spec.train_steps, desc=cell.run_id, unit="step", leave=False, disable=not show_progress)
             try:
-                result = run_cell(cell, runner.spec, runner.out, progress=steps.update)
+                result = run_cell(cell, runner.spec, runner.out, progress=steps.update, resume=runner.resume or attempt > 0)
             except ConfigError:
                 raise
             except Exception as exc:  # recorded, and the sweep goes on
@@ -79,30 +94,51 @@ def _run_inline(runner: ExperimentRunner, retries: int, bar, show_progress: bool
         bar.update(1)
 
 
-def _run_pool(runner: ExperimentRunner, retries: int, workers: int, bar) -> None:
+def _run_processes(runner: ExperimentRunner, retries: int, workers: int, bar) -> None:
+    """One spawned process per cell, at most `workers` at a time. A process that dies (killed,
+    out of memory, a crashed simulator) is noticed through its sentinel, so nothing hangs."""
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1) as pool:
-        attempts = {cell: 0 for cell in runner.cells}
-        futures = {pool.submit(_cell_worker, cell, runner.spec, str(runner.out)): cell for cell in runner.cells}
-        try:
-            while futures:
-                finished, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    cell = futures.pop(future)
+    queue = [(cell, 0) for cell in runner.cells]
+    running: dict = {}  # process -> (cell, attempt, connection)
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                cell, attempt = queue.pop(0)
+                receiver, sender = context.Pipe(duplex=False)
+                resume = runner.resume or attempt > 0
+                process = context.Process(target=_process_main, args=(cell, runner.spec, str(runner.out), resume, sender))
+                process.start()
+                sender.close()
+                running[process] = (cell, attempt, receiver)
+            waitables = [p.sentinel for p in running] + [c for _, _, c in running.values()]
+            connection.wait(waitables, timeout=5.0)
+            for process, (cell, attempt, receiver) in list(running.items()):
+                if receiver.poll():
                     try:
-                        runner.record(future.result())
-                    except Exception as exc:  # includes a worker process that died
-                        attempts[cell] += 1
-                        if attempts[cell] <= retries:
-                            futures[pool.submit(_cell_worker, cell, runner.spec, str(runner.out))] = cell
-                            continue
-                        runner.record_failure(cell.run_id, format_error(exc))
-                    bar.update(1)
-        except KeyboardInterrupt:
-            for future in futures:
-                future.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+                        status, payload = receiver.recv()
+                    except EOFError:  # the process ended without sending anything
+                        status, payload = "died", ""
+                    process.join(30)
+                elif not process.is_alive():
+                    status, payload = "died", ""
+                else:
+                    continue
+                if status == "died":
+                    status, payload = "error", f"worker process died (exit code {process.exitcode})"
+                del running[process]
+                receiver.close()
+                if status == "ok":
+                    runner.record(payload)
+                elif attempt < retries and not payload.startswith("ConfigError"):
+                    queue.append((cell, attempt + 1))
+                    continue
+                else:
+                    runner.record_failure(cell.run_id, payload)
+                bar.update(1)
+    finally:
+        for process in running:
+            process.terminate()
+            process.join(5)
 
 
 def _run_ray(runner: ExperimentRunner, retries: int, address: str | None, workers: int, bar) -> None:
@@ -114,7 +150,8 @@ def _run_ray(runner: ExperimentRunner, retries: int, address: str | None, worker
             ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
     # one process per task (max_calls=1): libsumo runs one simulation per process
     remote = ray.remote(num_cpus=1, max_calls=1, max_retries=retries, retry_exceptions=True)(_cell_worker)
-    pending = {remote.remote(cell, runner.spec, str(runner.out.resolve())): cell for cell in runner.cells}
+    out = str(runner.out.resolve())
+    pending = {remote.remote(cell, runner.spec, out, runner.resume): cell for cell in runner.cells}
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         for ref in ready:

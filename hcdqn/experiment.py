@@ -13,7 +13,6 @@ import json
 import math
 import time
 import tomllib
-import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -111,8 +110,8 @@ class ExperimentSpec:
         for variant in [{}, *self.variants]:
             DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
-        for env_id in self.envs:
-            env_config(env_id, self.scenario, 0.0)  # validates the scenario overrides
+        for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
+            make_env(env_id, env_config(env_id, self.scenario, 0.0)).close()  # every config error, up front
         for cell in self.expand():
             if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
                 raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
@@ -227,75 +226,111 @@ def evaluate(policy, env_id: str, config: dict, episodes: int, native: bool = Fa
 
 
 # -- one cell ------------------------------------------------------------------
-def run_cell(cell: Cell, spec: ExperimentSpec, out: Path, progress: Callable[[int], None] | None = None) -> dict:
-    """Train (for learning agents) and evaluate one cell. Returns its rows; raises on failure."""
+def run_cell(
+    cell: Cell, spec: ExperimentSpec, out: Path, progress: Callable[[int], None] | None = None, resume: bool = False
+) -> dict:
+    """Train (for learning agents) and evaluate one cell. Returns its rows; raises on failure.
+
+    With `resume`, a DQN continues from the cell's last checkpoint (``agent.pt``, written every
+    ``checkpoint_interval`` steps, 10,000 by default here): its step count and epsilon go on, and
+    training rows logged after that checkpoint are dropped, so none is duplicated."""
     start = time.perf_counter()
     cell_dir = out / "cells" / cell.run_id
     cell_dir.mkdir(parents=True, exist_ok=True)
     config = env_config(cell.env_id, spec.scenario, cell.svo_deg)
-    native = cell.agent == "native"
-    training_log = CsvAppender(cell_dir / "training.csv", TRAINING_COLUMNS)
-    training_rows: list[dict] = []
-
-    def log(row: dict) -> None:
-        row = {"run_id": cell.run_id, **row}
-        training_rows.append(row)
-        training_log.write([row])
-
-    try:
-        probe = make_env(cell.env_id, config, native)
-        resolved = probe.unwrapped.config
-        probe.close()
-        run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
-        if cell.agent == "dqn":
-            cfg = DQNConfig.from_dict({**spec.overrides(cell, "dqn"), "total_steps": max(1, spec.train_steps), "seed": cell.seed})
-            run_info["dqn"] = asdict(cfg)
-            envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=False)
-            try:
-                policy = train(
-                    envs,
-                    cfg,
-                    on_episode=lambda e: log(
-                        {"step": e.step, "episode": e.episode, "return": e.ret, "collision": e.collision, "length": e.length,
-                         "epsilon": e.epsilon, "loss": e.loss, "q_mean": e.q_mean}
-                    ),
-                    checkpoint_path=cell_dir / "agent.pt",
-                    progress=progress,
-                )  # fmt: skip
-            finally:
-                envs.close()
-        elif cell.agent == "qlearning":
-            qcfg = _qlearning_config(spec.overrides(cell, "qlearning"), max(1, spec.train_steps), cell.seed)
-            run_info["qlearning"] = asdict(qcfg)
-            env = make_env(cell.env_id, config)
-            try:
-                policy = train_qlearning(
-                    env,
-                    resolved,
-                    qcfg,
-                    on_episode=lambda step, ep, ret, length, eps, info: log(
-                        {"step": step, "episode": ep, "return": ret, "collision": int(info.get("collision", 0)),
-                         "length": length, "epsilon": eps, "loss": math.nan, "q_mean": math.nan}
-                    ),
-                )  # fmt: skip
-            finally:
-                env.close()
-            np.savez(cell_dir / "qtable.npz", q=policy.q, visits=policy.visits)
-        else:
-            policy = make_rule(cell.agent, resolved)
-        atomic_write_text(cell_dir / "run.json", json.dumps(run_info, indent=2, default=str))
-        episode_rows = []
-        for eval_env in cell.eval_envs:
-            eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
-            label = cell.label if eval_env == cell.env_id else f"{cell.label}<-{cell.env_id}"
-            for i, metrics in enumerate(evaluate(policy, eval_env, eval_config, spec.eval_episodes, native, cell_dir)):
-                episode_rows.append(
-                    {"run_id": cell.run_id, "env_id": eval_env, "backend": BACKENDS[eval_env], "agent": label,
-                     "svo_deg": cell.svo_deg, "seed": cell.seed, "episode": i, **metrics}
-                )  # fmt: skip
-    finally:
-        training_log.close()
+    probe = make_env(cell.env_id, config, cell.agent == "native")
+    resolved = probe.unwrapped.config
+    probe.close()
+    run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
+    if cell.agent == "dqn":
+        policy, training_rows = _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume)
+    elif cell.agent == "qlearning":
+        policy, training_rows = _train_qlearning(cell, spec, config, resolved, cell_dir, run_info)
+    else:
+        policy, training_rows = make_rule(cell.agent, resolved), []
+    atomic_write_text(cell_dir / "run.json", json.dumps(run_info, indent=2, default=str))
+    episode_rows = []
+    for eval_env in cell.eval_envs:
+        eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
+        label = cell.label if eval_env == cell.env_id else f"{cell.label}<-{cell.env_id}"
+        results = evaluate(policy, eval_env, eval_config, spec.eval_episodes, cell.agent == "native", cell_dir)
+        for i, metrics in enumerate(results):
+            episode_rows.append(
+                {"run_id": cell.run_id, "env_id": eval_env, "backend": BACKENDS[eval_env], "agent": label,
+                 "svo_deg": cell.svo_deg, "seed": cell.seed, "episode": i, **metrics}
+            )  # fmt: skip
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
+
+
+class _TrainingLog:
+    """The cell's training rows: kept in memory and appended, flushed, to cells/<run_id>/training.csv."""
+
+    def __init__(self, cell: Cell, path: Path, keep_until_step: int | None = None) -> None:
+        self.run_id = cell.run_id
+        self.rows: list[dict] = []
+        if keep_until_step is not None and path.exists() and path.stat().st_size:
+            frame = pd.read_csv(path)
+            frame = frame[frame["step"] <= keep_until_step]
+            atomic_write_text(path, frame.to_csv(index=False))
+            self.rows = frame.to_dict("records")
+        else:
+            path.unlink(missing_ok=True)
+        self.file = CsvAppender(path, TRAINING_COLUMNS)
+
+    def __call__(self, row: dict) -> None:
+        row = {"run_id": self.run_id, **row}
+        self.rows.append(row)
+        self.file.write([row])
+
+
+def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
+    overrides = {"checkpoint_interval": 10_000, "save_buffer": True, **spec.overrides(cell, "dqn")}
+    cfg = DQNConfig.from_dict({**overrides, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+    run_info["dqn"] = asdict(cfg)
+    checkpoint = cell_dir / "agent.pt"
+    agent = DQNAgent.load(checkpoint) if resume and checkpoint.exists() else None
+    log = _TrainingLog(cell, cell_dir / "training.csv", agent.step if agent else None)
+    if progress and agent:
+        progress(agent.step)
+    envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=False)
+    try:
+        policy = train(
+            envs,
+            cfg,
+            agent=agent,
+            on_episode=lambda e: log(
+                {"step": e.step, "episode": e.episode, "return": e.ret, "collision": e.collision, "length": e.length,
+                 "epsilon": e.epsilon, "loss": e.loss, "q_mean": e.q_mean}
+            ),
+            checkpoint_path=checkpoint,
+            progress=progress,
+        )  # fmt: skip
+    finally:
+        envs.close()
+        log.file.close()
+    return policy, log.rows
+
+
+def _train_qlearning(cell, spec, config, resolved, cell_dir, run_info):
+    qcfg = _qlearning_config(spec.overrides(cell, "qlearning"), max(1, spec.train_steps), cell.seed)
+    run_info["qlearning"] = asdict(qcfg)
+    log = _TrainingLog(cell, cell_dir / "training.csv")
+    env = make_env(cell.env_id, config)
+    try:
+        policy = train_qlearning(
+            env,
+            resolved,
+            qcfg,
+            on_episode=lambda step, ep, ret, length, eps, info: log(
+                {"step": step, "episode": ep, "return": ret, "collision": int(info.get("collision", 0)),
+                 "length": length, "epsilon": eps, "loss": math.nan, "q_mean": math.nan}
+            ),
+        )  # fmt: skip
+    finally:
+        env.close()
+        log.file.close()
+    np.savez(cell_dir / "qtable.npz", q=policy.q, visits=policy.visits)
+    return policy, log.rows
 
 
 def load_policy(run_dir: Path, observation_space=None, action_space=None):
@@ -322,7 +357,7 @@ class ExperimentRunner:
     """Runs cells (inline or in worker processes) and appends their rows as they complete."""
 
     def __init__(self, spec: ExperimentSpec, out: Path, resume: bool = False) -> None:
-        self.spec, self.out = spec, ensure_writable(Path(out))
+        self.spec, self.out, self.resume = spec, ensure_writable(Path(out)), resume
         self.completed_path = self.out / "completed.txt"
         done = set(self.completed_path.read_text().split()) if resume and self.completed_path.exists() else set()
         if not resume:
@@ -362,7 +397,5 @@ class ExperimentRunner:
 
 
 def format_error(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {exc}" if isinstance(exc, ConfigError) else "".join(
-        traceback.format_exception_only(type(exc), exc)
-    ).strip()
-
+    """One line: the exception's type and message."""
+    return f"{type(exc).__name__}: {exc}".splitlines()[0]

@@ -97,8 +97,8 @@ def accepts_gap(spec: PedestrianSpec, gap_to_line_m: float, ego_speed: float, eg
     """Whether a pedestrian at the curb steps off now, given the car's bumper `gap_to_line_m` before its line."""
     if gap_to_line_m < -ego_length:
         return True  # the car has passed
-    if gap_to_line_m <= 0.0:
-        return False  # the car is over the line
+    if gap_to_line_m < STOP_MARGIN_M:
+        return False  # the car is over the line, or stands too close to it
     if ego_speed < 0.1:
         return True  # the car is standing and yields
     if gap_to_line_m / ego_speed < spec.critical_gap_s:

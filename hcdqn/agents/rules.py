@@ -8,9 +8,10 @@ constant  keeps its speed (acceleration closest to 0) and never yields
 ttc       brakes hardest when the time to collision with a pedestrian in or near
           the car's corridor ahead drops below ``ttc_threshold_s``; else drives
           toward the target speed
-yield     slows to stop before the crosswalk whenever a pedestrian is on it or
-          waiting at its curb facing the road, as long as a stop is still possible
-          with the strongest braking action; then proceeds
+yield     stops before the crosswalk whenever a pedestrian is on it or waiting at
+          its curb facing the road: it holds its speed until the deceleration needed
+          reaches ``start_braking_mps2``, then brakes with the gentlest action that
+          suffices (the hardest one if none does); then proceeds
 """
 
 from __future__ import annotations
@@ -100,13 +101,19 @@ class TTCPolicy(RulePolicy):
 class YieldPolicy(RulePolicy):
     name = "yield"
 
-    def __init__(self, config: dict, stop_margin_m: float = 1.0) -> None:
+    def __init__(self, config: dict, stop_margin_m: float = 1.0, start_braking_mps2: float = 1.0) -> None:
         super().__init__(config)
         self.stop_margin_m = stop_margin_m
+        self.start_braking_mps2 = start_braking_mps2  # brakes once the deceleration needed reaches this
         self.curb_m = 1.5 * config["road"]["lane_width_m"] + 1.5  # farthest waiting spot from the path centre
 
-    def must_yield(self, obs: np.ndarray, near_edge: float) -> float | None:
-        """Distance to stop within, or None if no pedestrian needs the car to yield."""
+    def must_yield(self, obs: np.ndarray, near_edge: float, speed: float) -> float | None:
+        """Distance to stop within, or None if no pedestrian needs the car to yield.
+
+        A pedestrian crossing in front always does; one waiting at the curb only while
+        the car can still stop before the crosswalk (it will not step out in front of
+        a car that cannot)."""
+        max_brake = -self.accels.min()
         stop_at = None
         for lon, lat, v_lon, v_lat, sin_h, in_crosswalk, _ in self.pedestrians(obs):
             if lon <= 0:
@@ -119,6 +126,10 @@ class YieldPolicy(RulePolicy):
                 and abs(sin_h) > 0.7
                 and abs(lon - near_edge) < 8.0
             )
+            if waiting and not crossing:
+                room = near_edge - self.stop_margin_m - speed * REACTION_S / 2
+                if room <= 0 or speed * speed / (2.0 * room) > max_brake:
+                    continue  # too late to stop for it: it keeps waiting, so drive on
             if crossing or waiting:
                 target = min(near_edge, lon) - self.stop_margin_m
                 stop_at = target if stop_at is None else min(stop_at, target)
@@ -127,17 +138,19 @@ class YieldPolicy(RulePolicy):
     def decide(self, obs: np.ndarray) -> int:
         speed = obs[0] * self.v_scale
         near_edge = obs[2] * self.d_scale
-        stop_at = self.must_yield(obs, near_edge) if obs[2] < 1.0 else None
+        stop_at = self.must_yield(obs, near_edge, speed) if obs[2] < 1.0 else None
         if stop_at is None:
             return self.cruise(speed)
         if stop_at <= 0.0:
             return int(np.argmin(self.accels)) if speed > 0 else self.action_for(0.0)
         # decelerate to stop at `stop_at`, allowing for one policy period of delay
         needed = speed * speed / (2.0 * max(0.1, stop_at - speed * REACTION_S / 2))
-        if needed > -self.accels.min() * 1.05 and stop_at > 0:
+        if needed > -self.accels.min() * 1.05:
             return int(np.argmin(self.accels))  # cannot stop comfortably: brake hardest anyway
         if speed < 0.5 and stop_at > 3.0:
             return self.action_for(min(1.0, self.accels.max()))  # creep up to the line
+        if needed < self.start_braking_mps2:
+            return self.action_for(0.0)  # hold the speed until braking is due
         braking = self.accels[self.accels <= -needed]
         return self.action_for(braking.max() if braking.size else self.accels.min())
 

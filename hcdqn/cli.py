@@ -82,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", required=True, help="env id to evaluate on (any backend)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--out", required=True, help="results folder for episodes.csv and summary.csv")
+    p.add_argument("--video", default=None, help="record the first episode as MP4 into this folder (crosswalk-v0, video extra)")
 
     p = sub.add_parser("plot", help="write the figures of a results folder to RESULTS/plots")
     p.add_argument("results", help="a results folder")
@@ -207,7 +208,8 @@ def cmd_evaluate(args) -> None:
     name = f"{cell['agent']}[{cell['variant']}]" if cell.get("variant") else cell["agent"]
     label = name if args.env == cell["env_id"] else f"{name}<-{cell['env_id']}"
     writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
-    for i, metrics in enumerate(evaluate(policy, args.env, config, args.episodes, native)):
+    video = Path(args.video) if args.video else None
+    for i, metrics in enumerate(evaluate(policy, args.env, config, args.episodes, native, video_dir=video)):
         writer.write(
             [{"run_id": info["run_id"], "env_id": args.env, "backend": BACKENDS[args.env], "agent": label,
               "svo_deg": cell["svo_deg"], "seed": cell["seed"], "episode": i, **metrics}]
@@ -244,7 +246,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command in ("train", "compare"):
-            _run(_spec_from_flags(args, args.command), args)
+            spec = _spec_from_flags(args, args.command)
+            if args.command == "train" and len(spec.expand()) != 1:
+                raise ConfigError("train runs one agent, SVO angle, seed and env; allowed: use compare for more")
+            _run(spec, args)
         else:
             {"run": cmd_run, "evaluate": cmd_evaluate, "plot": cmd_plot, "demo": cmd_demo}[args.command](args)
     except (ConfigError, MissingExtraError) as exc:

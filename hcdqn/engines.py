@@ -24,6 +24,9 @@ FAULT_KILL_AGENT_ENV = "HCDQN_FAULT_KILL_AGENT"  # a local worker of this agent 
 
 
 def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = False) -> dict:
+    """One cell in a worker process (local or Ray)."""
+    if os.environ.get(FAULT_KILL_AGENT_ENV) == cell.agent:
+        os.kill(os.getpid(), signal.SIGKILL)  # fault injection, for the tests of worker death
     import torch
 
     torch.set_num_threads(1)
@@ -32,8 +35,6 @@ def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = Fals
 
 def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn) -> None:
     """A local worker process: runs one cell and sends back ("ok", result) or ("error", message)."""
-    if os.environ.get(FAULT_KILL_AGENT_ENV) == cell.agent:
-        os.kill(os.getpid(), signal.SIGKILL)  # fault injection, for the tests of worker death
     try:
         conn.send(("ok", _cell_worker(cell, spec, out, resume)))
     except BaseException as exc:  # reported to the parent, which records or retries it
@@ -149,7 +150,10 @@ def _run_ray(runner: ExperimentRunner, retries: int, address: str | None, worker
         else:
             ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
     # one process per task (max_calls=1): libsumo runs one simulation per process
-    remote = ray.remote(num_cpus=1, max_calls=1, max_retries=retries, retry_exceptions=True)(_cell_worker)
+    options = {"num_cpus": 1, "max_calls": 1, "max_retries": retries, "retry_exceptions": True}
+    if os.environ.get(FAULT_KILL_AGENT_ENV):
+        options["runtime_env"] = {"env_vars": {FAULT_KILL_AGENT_ENV: os.environ[FAULT_KILL_AGENT_ENV]}}
+    remote = ray.remote(**options)(_cell_worker)
     out = str(runner.out.resolve())
     pending = {remote.remote(cell, runner.spec, out, runner.resume): cell for cell in runner.cells}
     while pending:

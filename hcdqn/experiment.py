@@ -37,6 +37,7 @@ from hcdqn.results import (
     write_summary,
 )
 from hcdqn.scenario import SCHEMA, parse_svo, resolve_config
+from hcdqn.video import record_video
 
 AGENTS = ("dqn", "qlearning", "constant", "ttc", "yield", "native")
 LEARNING_AGENTS = ("dqn", "qlearning")
@@ -175,10 +176,14 @@ def task_config(resolved: dict) -> dict:
     return {k: resolved[k] for k in TASK_SECTIONS if k in resolved and k in SCHEMA}
 
 
-def make_env(env_id: str, config: dict, native: bool = False) -> gym.Env:
+def make_env(env_id: str, config: dict, native: bool = False, render_mode: str | None = None) -> gym.Env:
     if native:
         config = {**config, "sumo": {**config.get("sumo", {}), "driver": "native"}}
-    return gym.make(env_id, config=config)
+    if render_mode is None:
+        return gym.make(env_id, config=config)
+    if BACKENDS[env_id] != "highway":
+        raise ConfigError(f"--video is invalid on {env_id}; allowed: crosswalk-v0 (SUMO envs have no rgb_array frames)")
+    return gym.make(env_id, config=config, render_mode=render_mode)
 
 
 # -- policies ------------------------------------------------------------------
@@ -206,9 +211,14 @@ def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None,
     return info["metrics"]
 
 
-def evaluate(policy, env_id: str, config: dict, episodes: int, native: bool = False, cell_dir: Path | None = None) -> list[dict]:
-    """Greedy evaluation over the shared evaluation seeds."""
-    env = make_env(env_id, config, native)
+def evaluate(
+    policy, env_id: str, config: dict, episodes: int, native: bool = False, cell_dir: Path | None = None,
+    video_dir: Path | None = None,
+) -> list[dict]:
+    """Greedy evaluation over the shared evaluation seeds; `video_dir` records the first episode."""
+    env = make_env(env_id, config, native, render_mode="rgb_array" if video_dir else None)
+    if video_dir:
+        env = record_video(env, video_dir, episodes=1, name_prefix=env_id)
     try:
         resolved = env.unwrapped.config
         discretiser = TabularQAgent(resolved, int(env.action_space.n), QLearningConfig())

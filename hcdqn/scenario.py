@@ -92,7 +92,7 @@ SCHEMA: dict[str, Any] = {
         "jaywalk_offset_m": Field([8.0, 25.0], "range", 0.0, 1000.0, help="distance of a jaywalk from the crosswalk [m]"),
         "hesitation": Field(True, "bool", help="pedestrians may pause when the car is close"),
         "safe_step_off": Field(True, "bool", help="never step out in front of a car that cannot stop"),
-        "safe_decel_mps2": Field(5.0, "float", 0.5, 10.0, help="braking assumed by safe_step_off [m/s^2]"),
+        "safe_decel_mps2": Field(4.0, "float", 0.5, 10.0, help="braking assumed by safe_step_off [m/s^2]"),
     },
     "traffic": {
         "oncoming_vehicles": Field(0, "int", 0, 20, help="IDM vehicles in the opposite lane"),

@@ -152,3 +152,20 @@ def test_record_video(tmp_path):
         env.step(HOLD)
     env.close()
     assert list(tmp_path.glob("*.mp4"))
+
+
+def test_video_helper_needs_rgb_array(tmp_path):
+    pytest.importorskip("moviepy", reason="the video extra (moviepy) is not installed")
+    from hcdqn.errors import ConfigError
+    from hcdqn.video import record_video
+
+    with pytest.raises(ConfigError, match="render_mode = None is invalid for video"):
+        record_video(gym.make("crosswalk-v0"), tmp_path)
+    env = record_video(gym.make("crosswalk-v0", render_mode="rgb_array", config={"duration_s": 2.0}), tmp_path)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(HOLD)
+        done = terminated or truncated
+    env.close()
+    assert len(list(tmp_path.glob("*.mp4"))) == 1

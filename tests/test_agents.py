@@ -186,3 +186,16 @@ def test_yield_rule():
     assert accel[rule.act(obs_of(on_crosswalk, s=100.0, speed=0.0))] == 1.0  # standing far from the line: creep up
     assert accel[rule.act(obs_of(ped(lon=3.0), s=116.0, speed=0.0))] == 0.0  # at the line: stay
     assert accel[rule.act(obs_of(s=100.0))] >= 0  # nobody there
+
+
+def test_dqn_trains_on_a_vector_env_of_subprocess_sumo_workers():
+    import hcdqn  # noqa: F401
+
+    envs = make_vector_env([lambda: gym.make("hcdqn:sumo-crosswalk-v0")] * 2, asynchronous=True)
+    logs = []
+    try:
+        agent = train(envs, DQNConfig(total_steps=600, learning_starts=100, hidden_sizes=(16,), seed=0), on_episode=logs.append)
+    finally:
+        envs.close()
+    assert agent.step == 600 and agent.updates > 0 and agent.buffer.size == 600
+    assert logs and all(log.length > 0 for log in logs)

@@ -203,7 +203,7 @@ def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None,
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         if trajectory is not None:
-            snap = env.unwrapped.last_snapshot if hasattr(env.unwrapped, "last_snapshot") else env.unwrapped.snapshot
+            snap = env.unwrapped.last_snapshot
             for p in snap.pedestrians:
                 trajectory.append({"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed, "ped": p.id, "ped_s": snap.ego.s + p.lon, "ped_lat": p.lat})
             if not snap.pedestrians:

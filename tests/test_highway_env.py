@@ -89,7 +89,7 @@ def test_same_seed_same_trajectory():
     runs = []
     for _ in range(2):
         i = iter(actions)
-        runs.append(drive(env, lambda u: int(next(i)), seed=42)[3])
+        runs.append(drive(env, lambda u, it=i: int(next(it)), seed=42)[3])
     assert runs[0].shape == runs[1].shape and np.array_equal(runs[0], runs[1])
     other = drive(env, lambda u: int(actions[0]), seed=43)[3]
     assert not np.array_equal(runs[0][:5], other[:5])

@@ -12,7 +12,7 @@ from hcdqn.interface import (
     observation_space,
 )
 from hcdqn.scenario import resolve_config
-from helpers import CONFIG, CROSSING, DONE, WAITING, ped, snapshot
+from helpers import CONFIG, DONE, WAITING, ped, snapshot
 
 K = CONFIG["observation"]["pedestrians"]
 

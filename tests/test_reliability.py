@@ -1,6 +1,5 @@
 """Bad input, faults and determinism (the reliability issue)."""
 
-import os
 import signal
 import subprocess
 import sys

@@ -109,6 +109,8 @@ def test_config_errors(make):
         gym.make("sumo-crosswalk-v0", config={"pedestrians": {"jaywalker_fraction": 0.5}})
     with pytest.raises(ConfigError, match="sumo.step_length_s = 0.03 is invalid"):
         gym.make("sumo-crosswalk-v0", config={"sumo": {"step_length_s": 0.03}})
+    with pytest.raises(ConfigError, match="crosswalk.position_m = 100 is invalid for sumo-crosswalk-v0; allowed: 120"):
+        gym.make("sumo-crosswalk-v0", config={"crosswalk": {"position_m": 100.0}})
     with pytest.raises(ConfigError, match="sumo.route = 'left' is invalid for crosswalk"):
         gym.make("sumo-crosswalk-v0", config={"sumo": {"route": "left"}})
 

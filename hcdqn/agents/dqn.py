@@ -12,7 +12,6 @@ import math
 import os
 import random
 import tempfile
-import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Callable
@@ -406,8 +405,8 @@ def train(
                 qs.append(q_mean)
             if cfg.target_update == "polyak":
                 agent.update_target()
-        if cfg.target_update == "hard" and agent.step // cfg.target_update_interval != (agent.step - n_envs) // cfg.target_update_interval:
-            agent.update_target()
+        if cfg.target_update == "hard" and agent.step % cfg.target_update_interval < n_envs:
+            agent.update_target()  # the step count just crossed a multiple of the interval
         # 4. log finished episodes
         for i, info in finished_episodes(infos, done):
             agent.episodes += 1
@@ -444,10 +443,3 @@ def make_vector_env(env_fns: list[Callable[[], gym.Env]], asynchronous: bool = F
         return gym.vector.AsyncVectorEnv(env_fns, context="spawn", **kwargs)
     return gym.vector.SyncVectorEnv(env_fns, **kwargs)
 
-
-def timed_updates(agent: DQNAgent, n: int) -> float:
-    """Gradient updates per second over `n` updates (the buffer must hold a batch)."""
-    start = time.perf_counter()
-    for _ in range(n):
-        agent.update()
-    return n / (time.perf_counter() - start)

@@ -241,7 +241,8 @@ class CrosswalkEnv(AbstractEnv):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None, scenario: str | None = None) -> None:
-        self._scenario = scenario
+        if scenario is not None:  # the scenario file first, then `config` over it
+            config = load_scenario(scenario, config, extra_keys=HIGHWAY_KEYS)
         self._scene_options: dict = {}
         self.task: CrossingTask | None = None
         self.last_snapshot: Snapshot | None = None
@@ -253,9 +254,6 @@ class CrosswalkEnv(AbstractEnv):
         return resolve_config(extra_keys=HIGHWAY_KEYS)
 
     def configure(self, config: dict | None) -> None:
-        if getattr(self, "_scenario", None) is not None and not getattr(self, "_scenario_loaded", False):
-            self.config = load_scenario(self._scenario, extra_keys=HIGHWAY_KEYS)
-            self._scenario_loaded = True
         self.config = resolve_config(config, base=self.config, extra_keys=HIGHWAY_KEYS)
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"

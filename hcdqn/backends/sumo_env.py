@@ -73,6 +73,16 @@ def crossing_edges(net_file: Path) -> dict[str, list[str]]:
     return {e.get("id"): e.get("crossingEdges", "").split() for e in root.iter("edge") if e.get("function") == "crossing"}
 
 
+def crossing_geometry(net_file: Path) -> list[tuple[float, float]]:
+    """(x of the centre, width) of each crossing lane in the network file."""
+    out = []
+    for lane in ET.parse(net_file).getroot().iter("lane"):
+        if "_c" in lane.get("id", "") and lane.get("id").startswith(":"):
+            xs = [float(p.split(",")[0]) for p in lane.get("shape").split()]
+            out.append((sum(xs) / len(xs), float(lane.get("width"))))
+    return out
+
+
 class SumoEnv(gym.Env):
     """A crossing scene in SUMO under the shared interface."""
 
@@ -117,7 +127,7 @@ class SumoEnv(gym.Env):
 
             self.sim = libsumo
         self._started = False
-        self._pending_options: dict = {}
+        self.last_snapshot: Snapshot | None = None
         _active_env = self
 
     def _check_config(self) -> None:
@@ -291,8 +301,8 @@ class SumoEnv(gym.Env):
         self.speed, self.accel, self.s = speed, 0.0, ego_cfg["start_m"]
         self.collided = False
         self.arrived = False
-        self.snapshot = self.read_snapshot()
-        return self.task.reset(self.snapshot)
+        self.last_snapshot = self.read_snapshot()
+        return self.task.reset(self.last_snapshot)
 
     def step(self, action):
         accel = self.task.acceleration(action)
@@ -311,8 +321,8 @@ class SumoEnv(gym.Env):
             self._read_ego(dt)
             if self.arrived or self._collision():
                 break
-        self.snapshot = self.read_snapshot()
-        return self.task.step(self.snapshot)
+        self.last_snapshot = self.read_snapshot()
+        return self.task.step(self.last_snapshot)
 
     def _read_ego(self, dt: float) -> None:
         vehicle = self.sim.vehicle
@@ -422,10 +432,25 @@ def _wrap(angle: float) -> float:
 
 
 class SumoCrosswalkEnv(SumoEnv):
-    """A straight road with one zebra crossing, mirroring ``crosswalk-v0``'s geometry."""
+    """A straight road with one zebra crossing, mirroring ``crosswalk-v0``'s geometry.
+
+    The geometry comes from the network; a scenario whose crosswalk differs from it is refused."""
 
     default_net = "crosswalk"
     default_scenario = "crosswalk"
+
+    def _check_config(self) -> None:
+        super()._check_config()
+        if self.config["sumo"]["net"] != "crosswalk":
+            return
+        (centre, width), = crossing_geometry(network_file("crosswalk"))
+        cw = self.config["crosswalk"]
+        for key, net_value in (("position_m", centre), ("width_m", width)):
+            if abs(cw[key] - net_value) > 0.05:
+                raise ConfigError(
+                    f"crosswalk.{key} = {cw[key]:g} is invalid for sumo-crosswalk-v0; allowed: {net_value:g}, the "
+                    "network's (edit sumo_nets/crosswalk/ and run sumo_nets/build.py for another geometry)"
+                )
 
 
 class SumoIntersectionEnv(SumoEnv):

@@ -46,13 +46,13 @@ def raw_steps_per_second(env, steps: int) -> float:
             if alive:
                 speed = sim.vehicle.getSpeed(EGO_ID)
                 sim.vehicle.getDistance(EGO_ID)
-            sim.simulation.getCollisions()
+            hit = any(EGO_ID in (c.collider, c.victim) for c in sim.simulation.getCollisions())
             persons = sim.person.getIDList()
             for p in persons:
                 sim.person.getRoadID(p)
-            if not alive:
+            if not alive or hit:
                 break
-        if not alive:
+        if not alive or hit:  # the env's episode ends here too: reset at the same points
             env.reset()
             speed = u.speed
             continue

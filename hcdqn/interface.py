@@ -128,36 +128,46 @@ def _clip(x: float) -> float:
     return -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
 
 
+class ObservationBuilder:
+    """Builds observations for one config, with its scales looked up once."""
+
+    def __init__(self, config: dict) -> None:
+        cfg = config["observation"]
+        self.k = cfg["pedestrians"]
+        self.d_scale, self.lat_scale = cfg["distance_scale_m"], cfg["lateral_scale_m"]
+        self.speed_scale, self.accel_scale = cfg["speed_scale_mps"], cfg["accel_scale_mps2"]
+        self.v_scale, self.t_scale = cfg["ped_speed_scale_mps"], cfg["time_scale_s"]
+
+    def __call__(self, snapshot: Snapshot) -> np.ndarray:
+        ego, d_scale, v_scale = snapshot.ego, self.d_scale, self.v_scale
+        zone = next_crosswalk(snapshot)
+        values = [
+            _clip(ego.speed / self.speed_scale),
+            _clip(ego.accel / self.accel_scale),
+            1.0 if zone is None else _clip((zone[0] - ego.s) / d_scale),
+            1.0 if zone is None else _clip((zone[1] - ego.s) / d_scale),
+        ]
+        nearest = sorted_pedestrians(snapshot)[: self.k]
+        for ped in nearest:
+            tta = time_to_arrival(ped.lon, ego.speed, ego.length)
+            values += (
+                1.0,
+                _clip(ped.lon / d_scale),
+                _clip(ped.lat / self.lat_scale),
+                _clip(ped.v_lon / v_scale),
+                _clip(ped.v_lat / v_scale),
+                math.cos(ped.heading_rel),
+                math.sin(ped.heading_rel),
+                1.0 if in_crosswalk(ped, snapshot) else 0.0,
+                1.0 if tta == math.inf else _clip(tta / self.t_scale),
+            )
+        values += [0.0] * (PEDESTRIAN_FEATURES * (self.k - len(nearest)))
+        return np.array(values, dtype=np.float32)
+
+
 def build_observation(snapshot: Snapshot, config: dict) -> np.ndarray:
     """The observation vector of `snapshot` (see the module docstring)."""
-    cfg = config["observation"]
-    k = cfg["pedestrians"]
-    d_scale, lat_scale = cfg["distance_scale_m"], cfg["lateral_scale_m"]
-    v_scale, t_scale = cfg["ped_speed_scale_mps"], cfg["time_scale_s"]
-    ego = snapshot.ego
-    zone = next_crosswalk(snapshot)
-    values = [
-        _clip(ego.speed / cfg["speed_scale_mps"]),
-        _clip(ego.accel / cfg["accel_scale_mps2"]),
-        1.0 if zone is None else _clip((zone[0] - ego.s) / d_scale),
-        1.0 if zone is None else _clip((zone[1] - ego.s) / d_scale),
-    ]
-    nearest = sorted_pedestrians(snapshot)[:k]
-    for ped in nearest:
-        tta = time_to_arrival(ped.lon, ego.speed, ego.length)
-        values += (
-            1.0,
-            _clip(ped.lon / d_scale),
-            _clip(ped.lat / lat_scale),
-            _clip(ped.v_lon / v_scale),
-            _clip(ped.v_lat / v_scale),
-            math.cos(ped.heading_rel),
-            math.sin(ped.heading_rel),
-            1.0 if in_crosswalk(ped, snapshot) else 0.0,
-            1.0 if tta == math.inf else _clip(tta / t_scale),
-        )
-    values += [0.0] * (PEDESTRIAN_FEATURES * (k - len(nearest)))
-    return np.array(values, dtype=np.float32)
+    return ObservationBuilder(config)(snapshot)
 
 
 def describe_observation(k: int) -> list[str]:

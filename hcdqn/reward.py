@@ -57,25 +57,39 @@ def added_waiting(previous: Snapshot, current: Snapshot) -> float:
     return sum(max(0.0, p.wait_time_s - before.get(p.id, 0.0)) for p in current.pedestrians)
 
 
+class SvoReward:
+    """The SVO reward for one config, with its weights and cos/sin(phi) computed once."""
+
+    def __init__(self, config: dict, params: RiskParams, dt: float) -> None:
+        w = config["reward"]
+        self.params, self.dt = params, dt
+        self.target_speed, self.progress_weight = w["target_speed_mps"], w["progress_weight"]
+        self.time_penalty, self.arrival_bonus = w["time_penalty"], w["arrival_bonus"]
+        self.ego_collision, self.ped_collision = w["ego_collision_penalty"], w["ped_collision_penalty"]
+        self.risk_weight, self.wait_weight, self.w_min = w["risk_weight"], w["wait_weight"], w["heading_weight_min"]
+        phi = math.radians(config["svo"]["angle_deg"])
+        self.cos_phi, self.sin_phi = math.cos(phi), math.sin(phi)
+
+    def __call__(self, previous: Snapshot, current: Snapshot, success: bool) -> RewardTerms:
+        collision = current.collision
+        progress = (current.ego.s - previous.ego.s) / (self.target_speed * self.dt)
+        r_ego = (
+            self.progress_weight * min(1.0, max(0.0, progress))
+            - self.time_penalty
+            + self.arrival_bonus * success
+            - self.ego_collision * collision
+        )
+        risks = pedestrian_risks(current, self.params)
+        w_min = self.w_min
+        weighted = sum(r * (w_min + (1.0 - w_min) * abs(math.sin(p.heading_rel))) for r, p in zip(risks, current.pedestrians) if r)
+        r_ped = -self.risk_weight * weighted - self.ped_collision * collision
+        if self.wait_weight:
+            r_ped -= self.wait_weight * added_waiting(previous, current)
+        reward = self.cos_phi * r_ego + self.sin_phi * r_ped
+        return RewardTerms(reward, r_ego, r_ped, max(risks, default=0.0), collision)
+
+
 def compute_reward(
     previous: Snapshot, current: Snapshot, success: bool, config: dict, params: RiskParams, dt: float
 ) -> RewardTerms:
-    w = config["reward"]
-    collision = current.collision
-    progress = (current.ego.s - previous.ego.s) / (w["target_speed_mps"] * dt)
-    r_ego = (
-        w["progress_weight"] * min(1.0, max(0.0, progress))
-        - w["time_penalty"]
-        + w["arrival_bonus"] * success
-        - w["ego_collision_penalty"] * collision
-    )
-    risks = pedestrian_risks(current, params)
-    w_min = w["heading_weight_min"]
-    weighted = sum(r * (w_min + (1.0 - w_min) * abs(math.sin(p.heading_rel))) for r, p in zip(risks, current.pedestrians) if r)
-    r_ped = (
-        -w["risk_weight"] * weighted
-        - w["wait_weight"] * added_waiting(previous, current)
-        - w["ped_collision_penalty"] * collision
-    )
-    reward = svo_mix(r_ego, r_ped, config["svo"]["angle_deg"])
-    return RewardTerms(reward, r_ego, r_ped, max(risks, default=0.0), collision)
+    return SvoReward(config, params, dt)(previous, current, success)

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from hcdqn.errors import ConfigError
-from hcdqn.interface import Snapshot, action_space, build_observation, observation_space
+from hcdqn.interface import ObservationBuilder, Snapshot, action_space, observation_space
 from hcdqn.metrics import EpisodeMetrics
-from hcdqn.reward import compute_reward
+from hcdqn.reward import SvoReward
 from hcdqn.risk import RiskParams
 
 INFO_KEYS = ("r_ego", "r_ped", "risk", "collision", "success", "time_s", "speed", "s")
@@ -35,6 +35,8 @@ class CrossingTask:
         self.action_space = action_space(config)
         self.risk_params = RiskParams.from_config(config)
         self.dt = 1.0 / config["policy_frequency"]
+        self.observe = ObservationBuilder(config)
+        self.reward = SvoReward(config, self.risk_params, self.dt)
         self.previous: Snapshot | None = None
         self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)
         self.done = False
@@ -49,9 +51,6 @@ class CrossingTask:
             raise ConfigError(f"action = {action!r} is invalid; allowed: an integer in [0, {len(self.accelerations) - 1}]")
         return self.accelerations[index]
 
-    def observe(self, snapshot: Snapshot) -> np.ndarray:
-        return build_observation(snapshot, self.config)
-
     def begin(self, snapshot: Snapshot) -> dict:
         """Start an episode at `snapshot`; returns the reset ``info``."""
         self.previous = snapshot
@@ -62,7 +61,7 @@ class CrossingTask:
 
     def transition(self, snapshot: Snapshot) -> Outcome:
         success = snapshot.ego.s >= snapshot.route_length and not snapshot.collision
-        terms = compute_reward(self.previous, snapshot, success, self.config, self.risk_params, self.dt)
+        terms = self.reward(self.previous, snapshot, success)
         self.previous = snapshot
         self.metrics.update(snapshot, terms.reward, terms.risk)
         terminated = success or snapshot.collision

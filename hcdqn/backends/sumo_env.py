@@ -118,6 +118,8 @@ class SumoEnv(gym.Env):
         self.observation_space = self.task.observation_space
         self.action_space = self.task.action_space
         self.v_max = speed_limit_mps(self.config)
+        self.native = sumo["driver"] == "native"
+        self.start_m, self.ego_length = self.config["ego"]["start_m"], self.config["ego"]["length_m"]
         if sumo["gui"]:
             self.sim = require_extra("traci", "sumo")
             if shutil.which("sumo-gui") is None:
@@ -297,7 +299,7 @@ class SumoEnv(gym.Env):
         self.time, self.sim_steps = 0.0, 0  # since the ego's insertion
         self._add_pedestrians(specs)
         self._add_background(self.config["sumo"]["background_vehicles"])
-        self.sim.vehicle.setSpeedMode(EGO_ID, 0 if self.config["sumo"]["driver"] == "rl" else 31)
+        self.sim.vehicle.setSpeedMode(EGO_ID, 31 if self.native else 0)
         self.speed, self.accel, self.s = speed, 0.0, ego_cfg["start_m"]
         self.collided = False
         self.arrived = False
@@ -308,11 +310,10 @@ class SumoEnv(gym.Env):
         accel = self.task.acceleration(action)
         if self.task.done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        native = self.config["sumo"]["driver"] == "native"
         sim, dt = self.sim, self.step_length
         for _ in range(self.substeps):
             self._update_pedestrians(dt)
-            if not native:
+            if not self.native:
                 new_speed = min(self.v_max, max(0.0, self.speed + accel * dt))
                 sim.vehicle.setSpeed(EGO_ID, new_speed)
             sim.simulationStep()
@@ -333,7 +334,7 @@ class SumoEnv(gym.Env):
             self.s = max(self.s + self.speed * dt, self.route_length)
             return
         self.accel, self.speed = (speed - self.speed) / dt, speed
-        self.s = self.config["ego"]["start_m"] + vehicle.getDistance(EGO_ID)
+        self.s = self.start_m + vehicle.getDistance(EGO_ID)
 
     def _collision(self) -> bool:
         """The first car-pedestrian collision of the ego (SUMO repeats it on later steps)."""
@@ -347,11 +348,13 @@ class SumoEnv(gym.Env):
         present = person.getIDList()
         now = self.time
         for pid, p in self.peds.items():
+            if p["state"] == DONE:
+                continue
             gap = p["line"] - self.s
             if p["state"] == WAITING:
                 if now < p["spec"].arrival_s - 1e-9:
                     continue
-                if pid in present and accepts_gap(p["spec"], gap, self.speed, self.config["ego"]["length_m"], self.config):
+                if pid in present and accepts_gap(p["spec"], gap, self.speed, self.ego_length, self.config):
                     person.removeStage(pid, 0)
                     p["state"] = CROSSING
                 else:

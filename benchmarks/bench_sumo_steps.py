@@ -32,7 +32,8 @@ def env_steps_per_second(env, steps: int) -> float:
 
 def raw_steps_per_second(env, steps: int) -> float:
     """The same work without the env: per policy step, `substeps` x (setSpeed, simulationStep,
-    ego speed, distance, collisions, person roads), then the positions, speeds and angles."""
+    ego speed, distance, collisions, person ids and roads), then each person's position, speed
+    and angle; a reset wherever the env's episode would end (arrival or collision)."""
     u = env.unwrapped
     sim, substeps = u.sim, u.substeps
     env.reset(seed=0)  # the same scene, set up by the env
@@ -56,7 +57,6 @@ def raw_steps_per_second(env, steps: int) -> float:
             env.reset()
             speed = u.speed
             continue
-        sim.vehicle.getPosition(EGO_ID)
         for p in persons:
             sim.person.getPosition(p)
             sim.person.getSpeed(p)

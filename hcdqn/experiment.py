@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, best_checkpoint, make_vector_env, train
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
 from hcdqn.agents.rules import RULES
 from hcdqn.errors import ConfigError
@@ -44,6 +44,7 @@ LEARNING_AGENTS = ("dqn", "qlearning")
 # the config sections that define the task (kept when a run is evaluated on another env)
 TASK_SECTIONS = ("policy_frequency", "duration_s", "ego", "pedestrians", "observation", "action", "svo", "reward", "risk")
 EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i, the same for every cell
+VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ class ExperimentSpec:
     dqn: dict = field(default_factory=dict)
     qlearning: dict = field(default_factory=dict)
     variants: list[dict] = field(default_factory=list)  # [{name, dqn = {...}, qlearning = {...}}], learning agents only
+    validation_episodes: int = 30  # DQN: greedy episodes per validation; the best network is evaluated (0: the last)
     description: str = ""
 
     def validate(self) -> ExperimentSpec:
@@ -91,10 +93,10 @@ class ExperimentSpec:
             if agent not in AGENTS:
                 raise ConfigError(f"agent = {agent!r} is invalid; allowed: one of {', '.join(AGENTS)}")
         self.svo = [parse_svo(v, "svo") for v in self.svo]
-        for key in ("train_steps", "eval_episodes"):
+        for key, low in (("train_steps", 0), ("eval_episodes", 1), ("validation_episodes", 0)):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "eval_episodes" else 0):
-                raise ConfigError(f"{key} = {value!r} is invalid; allowed: an integer >= {1 if key == 'eval_episodes' else 0}")
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(f"{key} = {value!r} is invalid; allowed: an integer >= {low}")
         if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
             raise ConfigError(f"seeds = {self.seeds!r} is invalid; allowed: a non-empty list of integers >= 0")
         for cell in self.cells:
@@ -294,16 +296,28 @@ class _TrainingLog:
 
 
 def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
-    overrides = {"checkpoint_interval": 10_000, "save_buffer": True, **spec.overrides(cell, "dqn")}
-    cfg = DQNConfig.from_dict({**overrides, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+    defaults = {"checkpoint_interval": 10_000, "save_buffer": True, "validation_interval": 10_000}
+    cfg = DQNConfig.from_dict({**defaults, **spec.overrides(cell, "dqn"), "total_steps": max(1, spec.train_steps), "seed": cell.seed})
     run_info["dqn"] = asdict(cfg)
     checkpoint = cell_dir / "agent.pt"
     agent = DQNAgent.load(checkpoint) if resume and checkpoint.exists() else None
+    if agent is None:
+        (cell_dir / "agent_best.pt").unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
     log = _TrainingLog(cell, cell_dir / "training.csv", agent.step if agent else None)
     if progress and agent:
         progress(agent.step)
-    envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=False)
+    # libsumo runs one simulation per process: a SUMO training env lives in a subprocess,
+    # so that the validation env can live here
+    asynchronous = BACKENDS[cell.env_id] == "sumo"
+    envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=asynchronous)
+    validation_env = None
     try:
+        validation_env = make_env(cell.env_id, config)
+
+        def validate(agent: DQNAgent) -> float:
+            returns = [run_episode(validation_env, agent, VALIDATION_SEED_BASE + i)["return"] for i in range(spec.validation_episodes)]
+            return float(np.mean(returns))
+
         policy = train(
             envs,
             cfg,
@@ -314,11 +328,17 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
             ),
             checkpoint_path=checkpoint,
             progress=progress,
+            validate=validate if spec.validation_episodes else None,
         )  # fmt: skip
     finally:
         envs.close()
+        if validation_env is not None:
+            validation_env.close()
         log.file.close()
-    return policy, log.rows
+    best = best_checkpoint(checkpoint)
+    run_info["evaluated_checkpoint"] = best.name
+    run_info["best_validation_return"] = policy.best_score
+    return (DQNAgent.load(best) if best != checkpoint else policy), log.rows
 
 
 def _train_qlearning(cell, spec, config, resolved, cell_dir, run_info):
@@ -351,7 +371,7 @@ def load_policy(run_dir: Path, observation_space=None, action_space=None):
     info = json.loads(run_path.read_text())
     agent = info["cell"]["agent"]
     if agent == "dqn":
-        return info, DQNAgent.load(Path(run_dir) / "agent.pt", observation_space, action_space)
+        return info, DQNAgent.load(best_checkpoint(Path(run_dir) / "agent.pt"), observation_space, action_space)
     if agent == "qlearning":
         task = info["task_config"]
         qcfg = QLearningConfig(**info["qlearning"])

@@ -54,12 +54,12 @@ def _dqn_cells(out: Path):
 
 
 def plot_q_values(out: Path, plots: Path) -> list[Path]:
-    from hcdqn.agents.dqn import DQNAgent
+    from hcdqn.agents.dqn import DQNAgent, best_checkpoint
 
     paths = []
     for cell_dir, info in list(_dqn_cells(out))[:4]:
         config = resolve_config(info["task_config"])
-        agent = DQNAgent.load(cell_dir / "agent.pt")
+        agent = DQNAgent.load(best_checkpoint(cell_dir / "agent.pt"))
         accels = config["action"]["accelerations_mps2"]
         brake, accel = int(np.argmin(accels)), int(np.argmax(accels))
         distances = np.linspace(0.5, 60.0, 120)

@@ -107,6 +107,7 @@ def test_corrupt_and_mismatched_checkpoints(tmp_path, capsys):
     (run / "run.json").write_text(json.dumps(info))
     assert "observation shape (40,) does not match the env's (22,)" in cli_error(small, capsys)
     (run / "agent.pt").write_bytes(b"\x00garbage")
+    (run / "agent_best.pt").write_bytes(b"\x00garbage")
     assert "corrupt or unreadable" in cli_error(small, capsys)
 
 

@@ -61,6 +61,7 @@ class DQNConfig:
     torch_threads: int = 1
     checkpoint_interval: int = 0  # env steps between checkpoints; 0 = only at the end
     save_buffer: bool = False  # include the replay buffer in checkpoints (for exact resume)
+    validation_interval: int = 0  # env steps between greedy validations (needs `validate`); 0 = none
 
     @classmethod
     def from_dict(cls, values: dict) -> DQNConfig:
@@ -219,6 +220,7 @@ class DQNAgent:
         self.step = 0  # env steps so far
         self.updates = 0
         self.episodes = 0
+        self.best_score = -math.inf  # the best validation score so far
 
     @property
     def epsilon(self) -> float:
@@ -238,8 +240,8 @@ class DQNAgent:
             actions = np.where(explore, self.rng.integers(0, self.n_actions, len(actions)), actions)
         return actions if np.asarray(obs).ndim > 1 else int(actions[0])
 
-    def update(self) -> tuple[float, float]:
-        """One gradient step on a sampled batch; returns (loss, mean Q)."""
+    def update(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """One gradient step on a sampled batch; returns (loss, mean Q) as detached tensors."""
         cfg, dev = self.cfg, self.device
         obs, actions, rewards, next_obs, terminated = self.buffer.sample(cfg.batch_size)
         obs_t, next_obs_t = torch.as_tensor(obs, device=dev), torch.as_tensor(next_obs, device=dev)
@@ -255,7 +257,7 @@ class DQNAgent:
             nn.utils.clip_grad_norm_(self.q.parameters(), cfg.max_grad_norm)
         self.optimizer.step()
         self.updates += 1
-        return float(loss.item()), float(q_taken.mean().item())
+        return loss.detach(), q_taken.detach().mean()
 
     def update_target(self) -> None:
         if self.cfg.target_update == "hard":
@@ -281,6 +283,7 @@ class DQNAgent:
             "updates": self.updates,
             "episodes": self.episodes,
             "epsilon": self.epsilon,
+            "best_score": self.best_score,
             "rng": {
                 "agent": self.rng.bit_generator.state,
                 "python": random.getstate(),
@@ -321,6 +324,7 @@ class DQNAgent:
         agent.target.load_state_dict(state["target"])
         agent.optimizer.load_state_dict(state["optimizer"])
         agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
+        agent.best_score = state.get("best_score", -math.inf)
         agent.rng.bit_generator.state = state["rng"]["agent"]
         random.setstate(state["rng"]["python"])
         np.random.set_state(state["rng"]["numpy"])
@@ -368,8 +372,13 @@ def train(
     on_episode: Callable[[EpisodeLog], None] | None = None,
     checkpoint_path: str | Path | None = None,
     progress: Callable[[int], None] | None = None,
+    validate: Callable[[DQNAgent], float] | None = None,
 ) -> DQNAgent:
-    """Train on a vector env created with ``autoreset_mode=SAME_STEP``. Pass `agent` to resume."""
+    """Train on a vector env created with ``autoreset_mode=SAME_STEP``. Pass `agent` to resume.
+
+    With `validate` (greedy episodes on seeds the final evaluation does not use, returning a
+    score such as the mean return) and ``validation_interval``, the best-scoring network so far
+    is saved next to the checkpoint as ``<name>_best.pt``; ``best_checkpoint`` finds it."""
     if agent is None:
         agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
     n_envs = envs.num_envs
@@ -418,8 +427,8 @@ def train(
                 collision=int(metrics.get("collision", info.get("collision", 0))),
                 length=int(lengths[i]),
                 epsilon=agent.epsilon,
-                loss=float(np.mean(losses)) if losses else math.nan,
-                q_mean=float(np.mean(qs)) if qs else math.nan,
+                loss=float(torch.stack(losses).mean()) if losses else math.nan,
+                q_mean=float(torch.stack(qs).mean()) if qs else math.nan,
                 metrics=metrics,
             )
             losses, qs = [], []
@@ -428,12 +437,33 @@ def train(
                 on_episode(log)
         if progress:
             progress(n_envs)
+        # 5. validate, keeping the best network
+        if validate and cfg.validation_interval and agent.step % cfg.validation_interval < n_envs:
+            _validate(agent, validate, checkpoint_path)
         if checkpoint_path and cfg.checkpoint_interval and agent.step - last_checkpoint >= cfg.checkpoint_interval:
             agent.save(checkpoint_path)
             last_checkpoint = agent.step
+    if validate and cfg.validation_interval:
+        _validate(agent, validate, checkpoint_path)
     if checkpoint_path:
         agent.save(checkpoint_path)
     return agent
+
+
+def best_checkpoint(checkpoint_path: str | Path) -> Path:
+    """The best-validated checkpoint next to `checkpoint_path`, else `checkpoint_path` itself."""
+    path = Path(checkpoint_path)
+    best = path.with_name(path.stem + "_best" + path.suffix)
+    return best if best.exists() else path
+
+
+def _validate(agent: DQNAgent, validate: Callable[[DQNAgent], float], checkpoint_path) -> None:
+    score = float(validate(agent))
+    if score > agent.best_score:
+        agent.best_score = score
+        if checkpoint_path:
+            path = Path(checkpoint_path)
+            agent.save(path.with_name(path.stem + "_best" + path.suffix), include_buffer=False)
 
 
 def make_vector_env(env_fns: list[Callable[[], gym.Env]], asynchronous: bool = False) -> gym.vector.VectorEnv:

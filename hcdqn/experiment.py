@@ -44,6 +44,8 @@ LEARNING_AGENTS = ("dqn", "qlearning")
 # the config sections that define the task (kept when a run is evaluated on another env)
 TASK_SECTIONS = ("policy_frequency", "duration_s", "ego", "pedestrians", "observation", "action", "svo", "reward", "risk")
 EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i, the same for every cell
+# experiments checkpoint (with the replay buffer, for --resume) and validate every 10,000 steps
+EXPERIMENT_DQN_DEFAULTS = {"checkpoint_interval": 10_000, "save_buffer": True, "validation_interval": 10_000}
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 
 
@@ -295,9 +297,14 @@ class _TrainingLog:
         self.file.write([row])
 
 
+def dqn_config(spec: ExperimentSpec, cell: Cell) -> DQNConfig:
+    """A cell's DQN hyperparameters: experiment defaults, then the spec's, then its variant's."""
+    values = {**EXPERIMENT_DQN_DEFAULTS, **spec.overrides(cell, "dqn")}
+    return DQNConfig.from_dict({**values, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+
+
 def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
-    defaults = {"checkpoint_interval": 10_000, "save_buffer": True, "validation_interval": 10_000}
-    cfg = DQNConfig.from_dict({**defaults, **spec.overrides(cell, "dqn"), "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+    cfg = dqn_config(spec, cell)
     run_info["dqn"] = asdict(cfg)
     checkpoint = cell_dir / "agent.pt"
     agent = DQNAgent.load(checkpoint) if resume and checkpoint.exists() else None
@@ -383,6 +390,25 @@ def load_policy(run_dir: Path, observation_space=None, action_space=None):
 
 
 # -- the whole experiment --------------------------------------------------------
+def resolved_experiment(spec: ExperimentSpec) -> dict:
+    """The spec, its cells, every env's fully resolved config (the SVO angle varies per cell)
+    and the resolved DQN and Q-learning hyperparameters of each variant."""
+    envs = {}
+    for env_id in dict.fromkeys([*spec.envs, *spec.eval_envs]):
+        env = make_env(env_id, env_config(env_id, spec.scenario, 0.0))
+        envs[env_id] = {k: v for k, v in env.unwrapped.config.items() if k in SCHEMA}
+        env.close()
+    steps = max(1, spec.train_steps)
+    agents = {}
+    for variant in [""] + [v["name"] for v in spec.variants]:
+        cell = Cell(spec.envs[0], "dqn", 0.0, 0, variant=variant)
+        agents[variant or "default"] = {
+            "dqn": asdict(dqn_config(spec, cell)),
+            "qlearning": asdict(_qlearning_config(spec.overrides(cell, "qlearning"), steps, 0)),
+        }
+    return {"spec": asdict(spec), "cells": [asdict(c) for c in spec.expand()], "env_configs": envs, "agents": agents}
+
+
 class ExperimentRunner:
     """Runs cells (inline or in worker processes) and appends their rows as they complete."""
 
@@ -397,7 +423,7 @@ class ExperimentRunner:
             self._drop_partial_rows(done)
         self.done = done
         self.cells = [c for c in spec.expand() if c.run_id not in done]
-        write_config(self.out, {"spec": asdict(spec), "cells": [asdict(c) for c in spec.expand()]})
+        write_config(self.out, resolved_experiment(spec))
         self.episodes = CsvAppender(self.out / "episodes.csv", EPISODE_COLUMNS)
         self.training = CsvAppender(self.out / "training.csv", TRAINING_COLUMNS)
         self.failed = CsvAppender(self.out / "failed.csv", FAILED_COLUMNS)

@@ -36,7 +36,7 @@ class CrossingTask:
         self.risk_params = RiskParams.from_config(config)
         self.dt = 1.0 / config["policy_frequency"]
         self.observe = ObservationBuilder(config)
-        self.reward = SvoReward(config, self.risk_params, self.dt)
+        self.svo_reward = SvoReward(config, self.risk_params, self.dt)
         self.previous: Snapshot | None = None
         self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)
         self.done = False
@@ -61,7 +61,7 @@ class CrossingTask:
 
     def transition(self, snapshot: Snapshot) -> Outcome:
         success = snapshot.ego.s >= snapshot.route_length and not snapshot.collision
-        terms = self.reward(self.previous, snapshot, success)
+        terms = self.svo_reward(self.previous, snapshot, success)
         self.previous = snapshot
         self.metrics.update(snapshot, terms.reward, terms.risk)
         terminated = success or snapshot.collision

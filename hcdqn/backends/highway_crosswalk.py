@@ -28,6 +28,7 @@ from highway_env.road.graphics import RoadGraphics, RoadObjectGraphics
 from highway_env.road.lane import LineType, StraightLane
 from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import RoadObject
 
@@ -74,6 +75,7 @@ class EgoVehicle(Vehicle):
         self.v_max = v_max
         self.accel_command = 0.0
         self.accel = 0.0
+        self.color = VehicleGraphics.EGO_COLOR
 
     def act(self, action=None) -> None:
         if action is not None:
@@ -213,7 +215,7 @@ class CrosswalkViewer(EnvViewer):
         RoadGraphics.display_traffic(env.road, surface, env.config["simulation_frequency"], self.offscreen)
         for ped in env.road.pedestrians:
             color = RoadObjectGraphics.RED if ped.crashed else PEDESTRIAN_COLOR
-            pygame.draw.circle(surface, color, surface.vec2pix(ped.position), max(2, surface.pix(0.4)))
+            pygame.draw.circle(surface, color, surface.vec2pix(ped.position), max(3, surface.pix(0.6)))
         if not self.offscreen:
             self.screen.blit(surface, (0, 0))
             if env.config["real_time_rendering"]:

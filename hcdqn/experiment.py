@@ -206,12 +206,11 @@ def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None,
             visits[discretiser.state(obs), action] += 1
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-        if trajectory is not None:
+        if trajectory is not None:  # one row per pedestrian (or one without) per policy step
             snap = env.unwrapped.last_snapshot
-            for p in snap.pedestrians:
-                trajectory.append({"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed, "ped": p.id, "ped_s": snap.ego.s + p.lon, "ped_lat": p.lat})
-            if not snap.pedestrians:
-                trajectory.append({"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed, "ped": "", "ped_s": math.nan, "ped_lat": math.nan})
+            ego = {"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed}
+            rows = [{**ego, "ped": p.id, "ped_s": snap.ego.s + p.lon, "ped_lat": p.lat} for p in snap.pedestrians]
+            trajectory += rows or [{**ego, "ped": "", "ped_s": math.nan, "ped_lat": math.nan}]
     return info["metrics"]
 
 

@@ -108,7 +108,10 @@ def in_crosswalk(ped: PedestrianState, snapshot: Snapshot) -> bool:
     if ped.state != CROSSING:
         return False
     s = snapshot.ego.s + ped.lon
-    return any(near <= s <= far for near, far in snapshot.crosswalks)
+    for near, far in snapshot.crosswalks:
+        if near <= s <= far:
+            return True
+    return False
 
 
 def time_to_arrival(lon: float, speed: float, length: float) -> float:
@@ -121,7 +124,8 @@ def time_to_arrival(lon: float, speed: float, length: float) -> float:
 
 
 def sorted_pedestrians(snapshot: Snapshot) -> list[PedestrianState]:
-    return sorted(snapshot.pedestrians, key=lambda p: (math.hypot(p.lon, p.lat), p.id))
+    peds = snapshot.pedestrians
+    return peds if len(peds) < 2 else sorted(peds, key=lambda p: (math.hypot(p.lon, p.lat), p.id))
 
 
 def _clip(x: float) -> float:

@@ -257,7 +257,7 @@ class SumoEnv(gym.Env):
                 "slowed": False,
                 "goal": goal,
                 "start": start,
-                "curb_xy": sim.simulation.convert2D(start, start_pos, 0),
+                "curb_frame": self.path.project(*sim.simulation.convert2D(start, start_pos, 0)),  # (s, lateral, segment)
                 "facing": 1.0 if spec.side > 0 else -1.0,
             }
 
@@ -370,37 +370,27 @@ class SumoEnv(gym.Env):
                     p["state"] = DONE
 
     def read_snapshot(self) -> Snapshot:
-        sim = self.sim
-        present = sim.person.getIDList()
+        person, path = self.sim.person, self.path
+        present = person.getIDList()
         time_s = self.time
-        ego_heading = self.path.heading(self.path.segment_at(self.s))
+        ego_heading = path.heading(path.segment_at(self.s))
         pedestrians = []
         for pid, p in self.peds.items():
-            # a waiting pedestrian stands at its curb from its arrival time (SUMO inserts it a step later)
-            if p["state"] == WAITING and time_s < p["spec"].arrival_s - 1e-9 or p["state"] != WAITING and pid not in present:
-                continue
-            if p["state"] == WAITING:
-                x, y = p["curb_xy"]
-                speed, heading = 0.0, None
+            state = p["state"]
+            if state == WAITING:
+                if time_s < p["spec"].arrival_s - 1e-9:
+                    continue  # not arrived; it stands at its curb from its arrival (SUMO inserts it a step later)
+                s, lateral, seg = p["curb_frame"]
+                speed, heading = 0.0, path.heading(seg) + (math.pi / 2 if lateral < 0 else -math.pi / 2)  # faces the road
+            elif pid in present:
+                s, lateral, seg = path.project(*person.getPosition(pid))
+                speed = person.getSpeed(pid)
+                heading = math.radians(90.0 - person.getAngle(pid))
             else:
-                x, y = sim.person.getPosition(pid)
-                speed = sim.person.getSpeed(pid)
-                heading = math.radians(90.0 - sim.person.getAngle(pid))
-            s, lateral, seg = self.path.project(x, y)
-            if heading is None:  # waiting at the curb, facing the road
-                heading = self.path.heading(seg) + (math.pi / 2 if lateral < 0 else -math.pi / 2)
-            v_lon, v_lat = self.path.to_frame(seg, speed * math.cos(heading), speed * math.sin(heading))
+                continue
+            v_lon, v_lat = path.to_frame(seg, speed * math.cos(heading), speed * math.sin(heading))
             pedestrians.append(
-                PedestrianState(
-                    id=pid,
-                    lon=s - self.s,
-                    lat=lateral,
-                    v_lon=v_lon,
-                    v_lat=v_lat,
-                    heading_rel=_wrap(heading - ego_heading),
-                    state=p["state"],
-                    wait_time_s=p["wait"],
-                )
+                PedestrianState(pid, s - self.s, lateral, v_lon, v_lat, _wrap(heading - ego_heading), state, p["wait"])
             )
         cfg = self.config["ego"]
         return Snapshot(

@@ -51,7 +51,7 @@ def _add_common(p: argparse.ArgumentParser, *, svo_default: str, agents_default:
 
 def _add_run_options(p: argparse.ArgumentParser, out_default: str | None = None) -> None:
     p.add_argument("--out", default=out_default, required=out_default is None, help="results folder")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (local engine), or CPUs of a local Ray instance")
     p.add_argument("--engine", default="local", help="local (process pool) or ray")
     p.add_argument("--ray-address", default=None, help="Ray cluster address (auto or host:port); none starts a local instance")
     p.add_argument("--retries", type=int, default=1, help="retries of a failing cell before it is recorded as failed")

@@ -80,11 +80,9 @@ class EpisodeMetrics:
         self.total_return += reward
         self.collision |= snap.collision
         self.last = snap
-        length, half_width = ego.length, ego.width / 2
         for p in snap.pedestrians:
             self.ped_wait[p.id] = p.wait_time_s
-            dx, dy = max(p.lon, -length - p.lon, 0.0), max(abs(p.lat) - half_width, 0.0)  # clearance()
-            self.min_distance = min(self.min_distance, math.hypot(dx, dy))
+            self.min_distance = min(self.min_distance, clearance(p.lon, p.lat, ego.length, ego.width))
             if abs(p.lat) <= self.half_corridor:
                 if p.lon > 0 and ego.speed > 1e-3:
                     self.min_ttc = min(self.min_ttc, p.lon / ego.speed)

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from hcdqn.errors import ConfigError  # noqa: E402
-from hcdqn.interface import CROSSING, EgoState, PedestrianState, Snapshot, build_observation  # noqa: E402
+from hcdqn.interface import CROSSING, EgoState, ObservationBuilder, PedestrianState, Snapshot  # noqa: E402
 from hcdqn.risk import RiskParams, collision_risk  # noqa: E402
 from hcdqn.scenario import resolve_config  # noqa: E402
 
@@ -63,9 +63,10 @@ def plot_q_values(out: Path, plots: Path) -> list[Path]:
         accels = config["action"]["accelerations_mps2"]
         brake, accel = int(np.argmin(accels)), int(np.argmax(accels))
         distances = np.linspace(0.5, 60.0, 120)
+        observe = ObservationBuilder(config)
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
         for speed, style in ((6.0, "--"), (12.0, "-")):
-            q = np.array([agent.q_values(build_observation(probe_snapshot(config, speed, d), config))[0] for d in distances])
+            q = agent.q_values(np.stack([observe(probe_snapshot(config, speed, d)) for d in distances]))
             axes[0].plot(distances, q[:, brake], "b" + style, label=f"brake, v={speed:g} m/s")
             axes[0].plot(distances, q[:, accel], "r" + style, label=f"accelerate, v={speed:g} m/s")
             axes[1].plot(distances, q.max(axis=1), style, color="saddlebrown", label=f"max Q (policy), v={speed:g}")
@@ -82,9 +83,9 @@ def plot_q_values(out: Path, plots: Path) -> list[Path]:
 def plot_value_function(agent, config: dict, plots: Path, run_id: str) -> Path:
     distances = np.linspace(0.5, 80.0, 80)
     speeds = np.linspace(0.0, 13.9, 40)
-    values = np.array(
-        [[agent.q_values(build_observation(probe_snapshot(config, v, d), config))[0].max() for d in distances] for v in speeds]
-    )
+    observe = ObservationBuilder(config)
+    grid = np.stack([observe(probe_snapshot(config, v, d)) for v in speeds for d in distances])
+    values = agent.q_values(grid).max(axis=1).reshape(len(speeds), len(distances))
     fig, ax = plt.subplots(figsize=(6, 3.8))
     mesh = ax.pcolormesh(distances, speeds, values, shading="auto", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label="V(s) = max_a Q(s, a)")

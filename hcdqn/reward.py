@@ -80,8 +80,7 @@ class SvoReward:
             - self.ego_collision * collision
         )
         risks = pedestrian_risks(current, self.params)
-        w_min = self.w_min
-        weighted = sum(r * (w_min + (1.0 - w_min) * abs(math.sin(p.heading_rel))) for r, p in zip(risks, current.pedestrians) if r)
+        weighted = sum(r * heading_weight(p.heading_rel, self.w_min) for r, p in zip(risks, current.pedestrians) if r)
         r_ped = -self.risk_weight * weighted - self.ped_collision * collision
         if self.wait_weight:
             r_ped -= self.wait_weight * added_waiting(previous, current)

@@ -129,6 +129,7 @@ class SumoEnv(gym.Env):
 
             self.sim = libsumo
         self._started = False
+        self.path: RoutePath | None = None
         self.last_snapshot: Snapshot | None = None
         _active_env = self
 
@@ -292,7 +293,8 @@ class SumoEnv(gym.Env):
         speed = float(options.get("ego_speed", speed))
         self._aux_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
         self._start(int(self._aux_rng.integers(0, 2**31 - 1)))
-        self._build_route_geometry()
+        if self.path is None:  # the network's geometry is the same after every load
+            self._build_route_geometry()
         self._add_ego(speed)
         self.sim.simulationStep()  # insert the ego
         self.t0 = self.sim.simulation.getTime()

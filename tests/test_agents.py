@@ -2,16 +2,19 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from hcdqn.agents.dqn import (
     DQNAgent,
     DQNConfig,
+    QNetwork,
     ReplayBuffer,
     epsilon_at,
     make_vector_env,
     td_targets,
     train,
 )
+from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
 from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
 from hcdqn.errors import ConfigError
@@ -105,6 +108,10 @@ def test_checkpoint_errors(tmp_path):
         DQNAgent.load(tmp_path / "ok.pt", gym.spaces.Box(-1, 1, (40,), np.float32), gym.spaces.Discrete(2))
     with pytest.raises(ConfigError, match="file not found"):
         DQNAgent.load(tmp_path / "missing.pt")
+    state = torch.load(tmp_path / "ok.pt", weights_only=False)
+    torch.save({**state, "format": "hcdqn-dqn-1"}, tmp_path / "old.pt")
+    with pytest.raises(ConfigError, match="format hcdqn-dqn-1 is from another hcdqn version; allowed: hcdqn-dqn-2"):
+        DQNAgent.load(tmp_path / "old.pt")
 
 
 def test_config_validation_and_schedules():
@@ -118,7 +125,40 @@ def test_config_validation_and_schedules():
     exp = DQNConfig(epsilon_schedule="exponential", epsilon_decay=0.01)
     assert epsilon_at(exp, 100) == pytest.approx(0.05 + 0.95 * np.exp(-1))
     sig = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(activation="sigmoid", optimizer="sgd"))
-    assert isinstance(sig.optimizer, torch.optim.SGD) and isinstance(sig.q.net[1], torch.nn.Sigmoid)
+    assert isinstance(sig.optimizer, torch.optim.SGD) and sig.q.activation == "sigmoid"
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh", "sigmoid"])
+@pytest.mark.parametrize("loss", ["huber", "mse"])
+def test_hand_written_td_gradient_matches_autograd(activation, loss):
+    torch.manual_seed(0)
+    net = QNetwork(10, 4, (16, 8), activation)
+    obs, actions, target = torch.randn(32, 10), torch.randint(0, 4, (32,)), 3 * torch.randn(32)  # errors beyond 1
+    value, q_taken = net.td_gradient(obs, actions, target, loss)
+    manual = net.flat.grad.clone()
+    net.flat.grad = None
+    q = net(obs).gather(1, actions.unsqueeze(1)).squeeze(1)
+    reference = F.smooth_l1_loss(q, target) if loss == "huber" else F.mse_loss(q, target)
+    reference.backward()
+    assert torch.allclose(manual, net.flat.grad, atol=1e-6) and manual.abs().sum() > 0
+    assert float(value) == pytest.approx(reference.item()) and torch.allclose(q_taken, q.detach())
+
+
+def test_flat_adam_matches_torch_adam():
+    torch.manual_seed(0)
+    ours = torch.randn(50, requires_grad=True)
+    reference = ours.detach().clone().requires_grad_(True)
+    flat = FlatAdam(ours, lr=1e-2, betas=(0.8, 0.99), eps=1e-6)
+    torch_adam = torch.optim.Adam([reference], lr=1e-2, betas=(0.8, 0.99), eps=1e-6)
+    for _ in range(20):
+        grad = torch.randn(50)
+        ours.grad, reference.grad = grad.clone(), grad.clone()
+        flat.step()
+        torch_adam.step()
+    assert torch.allclose(ours, reference, atol=1e-6) and not torch.allclose(ours, reference.new_zeros(50))
+    restored = FlatAdam(torch.zeros(50, requires_grad=True), lr=1.0)
+    restored.load_state_dict(flat.state_dict())
+    assert restored.steps == 20 and restored.lr == 1e-2 and torch.equal(restored.exp_avg_sq, flat.exp_avg_sq)
 
 
 def test_replay_buffer_ring_and_sampling():

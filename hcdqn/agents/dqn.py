@@ -22,9 +22,13 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.errors import ConfigError
 
-ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "sigmoid": nn.Sigmoid}
+CHECKPOINT_FORMAT = "hcdqn-dqn-2"  # 2: one flat parameter per network, FlatAdam state
+ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "sigmoid": torch.sigmoid}
+# each activation's derivative, written with its output h
+ACTIVATION_SLOPES = {"relu": lambda h: h > 0, "tanh": lambda h: 1.0 - h * h, "sigmoid": lambda h: h * (1.0 - h)}
 
 
 @dataclass
@@ -39,7 +43,6 @@ class DQNConfig:
     adam_beta2: float = 0.999
     adam_eps: float = 1e-8
     sgd_momentum: float = 0.9
-    fused_adam: bool = True  # fused Adam kernel where torch has one
     loss: str = "huber"  # huber | mse
     buffer_size: int = 100_000
     batch_size: int = 64
@@ -100,19 +103,86 @@ class DQNConfig:
 
 
 class QNetwork(nn.Module):
-    """An MLP from observations to one Q-value per action."""
+    """An MLP from observations to one Q-value per action.
+
+    Every weight and bias is a view into one flat parameter, so gradient clipping and the
+    optimizer step each touch a single tensor. ``td_gradient`` runs the backward pass by hand
+    (a few matrix products): for networks this small, autograd's bookkeeping costs more on a
+    CPU than the arithmetic. Tests check it against autograd."""
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
         super().__init__()
-        layers, width = [], obs_dim
-        for size in hidden_sizes:
-            layers += [nn.Linear(width, size), ACTIVATIONS[activation]()]
-            width = size
-        layers.append(nn.Linear(width, n_actions))
-        self.net = nn.Sequential(*layers)
+        self.activation = activation
+        widths = [obs_dim, *hidden_sizes, n_actions]
+        self.shapes = list(zip(widths[1:], widths[:-1]))  # (out, in) of each layer
+        self.flat = nn.Parameter(torch.empty(sum(out * inp + out for out, inp in self.shapes)))
+        self._views = {}  # data_ptr -> layer views, see `layers`
+        with torch.no_grad():  # nn.Linear's initialisation, layer by layer
+            for (weight, bias), (_, inp) in zip(self.split(self.flat), self.shapes):
+                nn.init.kaiming_uniform_(weight, a=math.sqrt(5))
+                nn.init.uniform_(bias, -1 / math.sqrt(inp), 1 / math.sqrt(inp))
+
+    def split(self, flat: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(weight, bias) of each layer as views into `flat` (the parameter or its gradient)."""
+        views, k = [], 0
+        for out, inp in self.shapes:
+            views.append((flat[k : k + out * inp].view(out, inp), flat[k + out * inp : k + out * inp + out]))
+            k += out * inp + out
+        return views
+
+    def layers(self, flat: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+        """(weight, weight transposed, bias) views into `flat` outside autograd; cached, since
+        slicing and transposing cost as much as a small matmul."""
+        key = flat.data_ptr()
+        if key not in self._views:
+            if len(self._views) >= 2:  # the parameter and its gradient; a new gradient replaced the old
+                self._views.clear()
+            self._views[key] = [(weight, weight.t(), bias) for weight, bias in self.split(flat.detach())]
+        return self._views[key]
+
+    def _apply(self, fn, *args, **kwargs):  # .to(device) and friends move the storage
+        self._views = {}
+        return super()._apply(fn, *args, **kwargs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x)
+        if self.flat.requires_grad and torch.is_grad_enabled():  # autograd: fresh views in the graph
+            return self._run([(w, w.t(), b) for w, b in self.split(self.flat)], x)
+        return self._run(self.layers(self.flat), x)
+
+    def _run(self, layers, x: torch.Tensor, inputs: list | None = None) -> torch.Tensor:
+        """The forward pass; with `inputs`, keep each layer's input for the backward pass."""
+        last = len(layers) - 1
+        for j, (_, weight_t, bias) in enumerate(layers):
+            if inputs is not None:
+                inputs.append(x)
+            x = torch.addmm(bias, x, weight_t)
+            if j < last:
+                x = ACTIVATIONS[self.activation](x)
+        return x
+
+    def td_gradient(self, obs, actions, target, loss: str = "huber") -> tuple[torch.Tensor, torch.Tensor]:
+        """Set ``flat.grad`` to the gradient of the mean TD loss between Q(obs, actions) and
+        `target`; return (loss, Q(obs, actions)). Detached views: autograd records nothing."""
+        layers, inputs = self.layers(self.flat), []
+        q = self._run(layers, obs, inputs)
+        q_taken = q.gather(1, actions.unsqueeze(1)).squeeze(1)
+        error = q_taken - target
+        if loss == "huber":  # smooth L1 with beta = 1
+            value, d_q = F.smooth_l1_loss(q_taken, target), error.clamp(-1.0, 1.0)
+        else:
+            value, d_q = F.mse_loss(q_taken, target), 2.0 * error
+        # backward: d(loss)/d(q) is nonzero only at the taken actions
+        d_out = torch.zeros_like(q).scatter_(1, actions.unsqueeze(1), d_q.div_(len(obs)).unsqueeze(1))
+        if self.flat.grad is None:
+            self.flat.grad = torch.zeros_like(self.flat)
+        grads = self.layers(self.flat.grad)
+        for j in range(len(layers) - 1, -1, -1):
+            torch.mm(d_out.t(), inputs[j], out=grads[j][0])
+            torch.sum(d_out, 0, out=grads[j][2])
+            if j:  # through the weights, then the activation, written with its output
+                d_out = d_out @ layers[j][0]
+                d_out *= ACTIVATION_SLOPES[self.activation](inputs[j])
+        return value, q_taken
 
 
 class ReplayBuffer:
@@ -140,7 +210,7 @@ class ReplayBuffer:
             self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int) -> tuple[np.ndarray, ...]:
-        idx = self.rng.integers(0, self.size, size=batch_size)
+        idx = (self.rng.random(batch_size) * self.size).astype(np.intp)  # uniform; faster than integers()
         return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
 
     def state_dict(self) -> dict:
@@ -166,8 +236,13 @@ def td_targets(rewards, next_q_target, terminated, gamma, next_q_online=None) ->
         best = next_q_online.argmax(dim=1, keepdim=True)
         next_value = next_q_target.gather(1, best).squeeze(1)
     else:
-        next_value = next_q_target.max(dim=1).values
-    return rewards + gamma * (1.0 - terminated) * next_value
+        next_value = next_q_target.amax(dim=1)
+    return torch.addcmul(rewards, 1.0 - terminated, next_value, value=gamma)
+
+
+def clip_grad_norm(grad: torch.Tensor, max_norm: float) -> None:
+    """Scale `grad` in place to norm at most `max_norm` (torch's clip_grad_norm_ formula, for one tensor)."""
+    grad.mul_(torch.clamp(max_norm / (torch.linalg.vector_norm(grad) + 1e-6), max=1.0))
 
 
 def epsilon_at(cfg: DQNConfig, step: int) -> float:
@@ -206,15 +281,9 @@ class DQNAgent:
         self.target = QNetwork(self.obs_dim, self.n_actions, cfg.hidden_sizes, cfg.activation).to(self.device)
         self.target.load_state_dict(self.q.state_dict())
         if cfg.optimizer == "adam":
-            self.optimizer = torch.optim.Adam(
-                self.q.parameters(),
-                lr=cfg.learning_rate,
-                betas=(cfg.adam_beta1, cfg.adam_beta2),
-                eps=cfg.adam_eps,
-                fused=cfg.fused_adam or None,
-            )
+            self.optimizer = FlatAdam(self.q.flat, cfg.learning_rate, (cfg.adam_beta1, cfg.adam_beta2), cfg.adam_eps)
         else:
-            self.optimizer = torch.optim.SGD(self.q.parameters(), lr=cfg.learning_rate, momentum=cfg.sgd_momentum)
+            self.optimizer = torch.optim.SGD([self.q.flat], lr=cfg.learning_rate, momentum=cfg.sgd_momentum)
         self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0  # env steps so far
@@ -228,36 +297,34 @@ class DQNAgent:
 
     @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
-        return self.q(x.reshape(-1, self.obs_dim)).cpu().numpy()
+        x = torch.from_numpy(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)).to(self.device)
+        return self.q(x).cpu().numpy()
 
     def act(self, obs: np.ndarray, epsilon: float = 0.0) -> np.ndarray | int:
         """Greedy (epsilon = 0) or epsilon-greedy actions for one observation or a batch."""
-        batch = np.asarray(obs).reshape(-1, self.obs_dim)
-        actions = self.q_values(batch).argmax(axis=1)
+        actions = self.q_values(obs).argmax(axis=1)
         if epsilon > 0:
             explore = self.rng.random(len(actions)) < epsilon
-            actions = np.where(explore, self.rng.integers(0, self.n_actions, len(actions)), actions)
-        return actions if np.asarray(obs).ndim > 1 else int(actions[0])
+            if explore.any():
+                actions[explore] = self.rng.integers(0, self.n_actions, int(explore.sum()))
+        return actions if np.ndim(obs) > 1 else int(actions[0])
 
     def update(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """One gradient step on a sampled batch; returns (loss, mean Q) as detached tensors."""
+        """One gradient step on a sampled batch; returns (loss, Q of the taken actions) as tensors."""
         cfg, dev = self.cfg, self.device
         obs, actions, rewards, next_obs, terminated = self.buffer.sample(cfg.batch_size)
-        obs_t, next_obs_t = torch.as_tensor(obs, device=dev), torch.as_tensor(next_obs, device=dev)
-        rewards_t, terminated_t = torch.as_tensor(rewards, device=dev), torch.as_tensor(terminated, device=dev)
+        obs_t, actions_t, rewards_t, next_obs_t, terminated_t = (
+            torch.from_numpy(a).to(dev) for a in (obs, actions, rewards, next_obs, terminated)
+        )
         with torch.no_grad():
             online_next = self.q(next_obs_t) if cfg.double_dqn else None
             target = td_targets(rewards_t, self.target(next_obs_t), terminated_t, cfg.gamma, online_next)
-        q_taken = self.q(obs_t).gather(1, torch.as_tensor(actions, device=dev).unsqueeze(1)).squeeze(1)
-        loss = F.smooth_l1_loss(q_taken, target) if cfg.loss == "huber" else F.mse_loss(q_taken, target)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        loss, q_taken = self.q.td_gradient(obs_t, actions_t, target, cfg.loss)
         if cfg.max_grad_norm > 0:
-            nn.utils.clip_grad_norm_(self.q.parameters(), cfg.max_grad_norm)
+            clip_grad_norm(self.q.flat.grad, cfg.max_grad_norm)
         self.optimizer.step()
         self.updates += 1
-        return loss.detach(), q_taken.detach().mean()
+        return loss, q_taken
 
     def update_target(self) -> None:
         if self.cfg.target_update == "hard":
@@ -272,7 +339,7 @@ class DQNAgent:
         """Write a checkpoint atomically (temporary file, then rename)."""
         include_buffer = self.cfg.save_buffer if include_buffer is None else include_buffer
         state = {
-            "format": "hcdqn-dqn-1",
+            "format": CHECKPOINT_FORMAT,
             "config": asdict(self.cfg),
             "obs_shape": tuple(self.observation_space.shape),
             "n_actions": self.n_actions,
@@ -304,12 +371,16 @@ class DQNAgent:
         """Load a checkpoint; with spaces given, check they match the checkpoint's."""
         try:
             state = torch.load(path, map_location="cpu", weights_only=False)
-            if not isinstance(state, dict) or state.get("format") != "hcdqn-dqn-1":
+            if not isinstance(state, dict) or not str(state.get("format", "")).startswith("hcdqn-dqn-"):
                 raise ValueError("not an hcdqn DQN checkpoint")
         except FileNotFoundError:
             raise ConfigError(f"checkpoint {path}: file not found") from None
         except Exception as exc:  # torch raises many kinds for a corrupt file
             raise ConfigError(f"checkpoint {path}: corrupt or unreadable ({type(exc).__name__}: {exc})"[:300]) from None
+        if state["format"] != CHECKPOINT_FORMAT:
+            raise ConfigError(
+                f"checkpoint {path}: format {state['format']} is from another hcdqn version; allowed: {CHECKPOINT_FORMAT} (retrain)"
+            )
         obs_shape, n_actions = tuple(state["obs_shape"]), state["n_actions"]
         if observation_space is not None and tuple(observation_space.shape) != obs_shape:
             raise ConfigError(
@@ -409,9 +480,9 @@ def train(
         # 3. learn
         if agent.step >= cfg.learning_starts and rounds % cfg.train_freq == 0:
             for _ in range(cfg.gradient_steps):
-                loss, q_mean = agent.update()
+                loss, q_taken = agent.update()
                 losses.append(loss)
-                qs.append(q_mean)
+                qs.append(q_taken)
             if cfg.target_update == "polyak":
                 agent.update_target()
         if cfg.target_update == "hard" and agent.step % cfg.target_update_interval < n_envs:
@@ -428,7 +499,7 @@ def train(
                 length=int(lengths[i]),
                 epsilon=agent.epsilon,
                 loss=float(torch.stack(losses).mean()) if losses else math.nan,
-                q_mean=float(torch.stack(qs).mean()) if qs else math.nan,
+                q_mean=float(torch.cat(qs).mean()) if qs else math.nan,
                 metrics=metrics,
             )
             losses, qs = [], []

@@ -33,6 +33,7 @@ class RoutePath:
             self.seg_start_s.append(total)
             total += seg[4]
         self.length = total
+        self.headings = [math.atan2(dy, dx) for _, _, dx, dy, _ in segments]
 
     def project(self, x: float, y: float) -> tuple[float, float, int]:
         """(s, lateral, segment index) of the closest point on the route."""
@@ -50,8 +51,7 @@ class RoutePath:
         return max(0, min(len(self.segments) - 1, bisect.bisect_right(self.seg_start_s, s) - 1))
 
     def heading(self, segment: int) -> float:
-        _, _, dx, dy, _ = self.segments[segment]
-        return math.atan2(dy, dx)
+        return self.headings[segment]
 
     def to_frame(self, segment: int, vx: float, vy: float) -> tuple[float, float]:
         """A world vector in the route frame of `segment`: (along, left)."""

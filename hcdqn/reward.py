@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hcdqn.interface import Snapshot
+from hcdqn.interface import PedestrianState, Snapshot
 from hcdqn.risk import RiskParams, collision_risk
 
 
@@ -41,20 +41,25 @@ def heading_weight(heading_rel: float, weight_min: float) -> float:
     return weight_min + (1.0 - weight_min) * abs(math.sin(heading_rel))
 
 
+def pedestrian_risk(ped: PedestrianState, ego_speed: float, params: RiskParams) -> float:
+    toward = -math.copysign(1.0, ped.lat) * ped.v_lat if ped.lat != 0.0 else abs(ped.v_lat)
+    return collision_risk(ego_speed, ped.lon, ped.lat, toward, params)
+
+
 def pedestrian_risks(snapshot: Snapshot, params: RiskParams) -> list[float]:
     """Risk of each pedestrian in `snapshot`, in its order."""
-    ego = snapshot.ego
-    risks = []
-    for ped in snapshot.pedestrians:
-        toward = -math.copysign(1.0, ped.lat) * ped.v_lat if ped.lat != 0.0 else abs(ped.v_lat)
-        risks.append(collision_risk(ego.speed, ped.lon, ped.lat, toward, params))
-    return risks
+    return [pedestrian_risk(ped, snapshot.ego.speed, params) for ped in snapshot.pedestrians]
 
 
 def added_waiting(previous: Snapshot, current: Snapshot) -> float:
     """Pedestrian waiting time [s] accumulated between two snapshots."""
-    before = {p.id: p.wait_time_s for p in previous.pedestrians}
-    return sum(max(0.0, p.wait_time_s - before.get(p.id, 0.0)) for p in current.pedestrians)
+    added, before = 0.0, None
+    for p in current.pedestrians:
+        if p.wait_time_s > 0.0:
+            if before is None:
+                before = {q.id: q.wait_time_s for q in previous.pedestrians}
+            added += max(0.0, p.wait_time_s - before.get(p.id, 0.0))
+    return added
 
 
 class SvoReward:
@@ -79,13 +84,17 @@ class SvoReward:
             + self.arrival_bonus * success
             - self.ego_collision * collision
         )
-        risks = pedestrian_risks(current, self.params)
-        weighted = sum(r * heading_weight(p.heading_rel, self.w_min) for r, p in zip(risks, current.pedestrians) if r)
+        weighted, max_risk, speed = 0.0, 0.0, current.ego.speed
+        for ped in current.pedestrians:
+            risk = pedestrian_risk(ped, speed, self.params)
+            if risk:
+                weighted += risk * heading_weight(ped.heading_rel, self.w_min)
+                max_risk = max(max_risk, risk)
         r_ped = -self.risk_weight * weighted - self.ped_collision * collision
         if self.wait_weight:
             r_ped -= self.wait_weight * added_waiting(previous, current)
         reward = self.cos_phi * r_ego + self.sin_phi * r_ped
-        return RewardTerms(reward, r_ego, r_ped, max(risks, default=0.0), collision)
+        return RewardTerms(reward, r_ego, r_ped, max_risk, collision)
 
 
 def compute_reward(

@@ -346,30 +346,32 @@ class SumoEnv(gym.Env):
         return self.collided
 
     def _update_pedestrians(self, dt: float) -> None:
-        person = self.sim.person
-        present = person.getIDList()
-        now = self.time
+        person, now = self.sim.person, self.time
+        present = None  # SUMO's person ids, read once someone needs them
         for pid, p in self.peds.items():
-            if p["state"] == DONE:
+            state = p["state"]
+            if state == DONE or (state == WAITING and now < p["spec"].arrival_s - 1e-9):
                 continue
+            if present is None:
+                present = person.getIDList()
             gap = p["line"] - self.s
-            if p["state"] == WAITING:
-                if now < p["spec"].arrival_s - 1e-9:
-                    continue
+            if state == WAITING:
                 if pid in present and accepts_gap(p["spec"], gap, self.speed, self.ego_length, self.config):
                     person.removeStage(pid, 0)
                     p["state"] = CROSSING
                 else:
                     p["wait"] += dt
-            elif p["state"] == CROSSING and pid in present:
-                hesitating = p["hesitation"] > 0 and time_to_arrival(gap, self.speed) < HESITATION_TTA_S
-                if hesitating:
-                    p["hesitation"] -= dt
-                if hesitating != p["slowed"]:
-                    person.setSpeed(pid, HESITATION_SPEED if hesitating else p["spec"].speed_mps)
-                    p["slowed"] = hesitating
-                if person.getRoadID(pid) == p["goal"]:
-                    p["state"] = DONE
+                continue
+            if pid not in present:
+                continue
+            hesitating = p["hesitation"] > 0 and time_to_arrival(gap, self.speed) < HESITATION_TTA_S
+            if hesitating:
+                p["hesitation"] -= dt
+            if hesitating != p["slowed"]:
+                person.setSpeed(pid, HESITATION_SPEED if hesitating else p["spec"].speed_mps)
+                p["slowed"] = hesitating
+            if person.getRoadID(pid) == p["goal"]:
+                p["state"] = DONE
 
     def read_snapshot(self) -> Snapshot:
         person, path = self.sim.person, self.path

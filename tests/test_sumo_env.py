@@ -5,7 +5,7 @@ from gymnasium.utils.env_checker import check_env
 
 import hcdqn  # noqa: F401
 from hcdqn.errors import ConfigError
-from hcdqn.pedestrian_model import PedestrianSpec
+from hcdqn.pedestrian_model import PedestrianSpec, stopping_distance
 from hcdqn.task import INFO_KEYS
 
 HOLD, BRAKE = 3, 0
@@ -162,3 +162,28 @@ def test_two_subprocess_workers_run_independent_simulations():
             np.testing.assert_array_equal(np.array(single), np.array(traces[i]))
     finally:
         env.close()
+
+
+def test_pedestrians_set_foot_on_the_zebra_only_where_the_car_can_stop(make):
+    """The safe step-off rule holds where a SUMO pedestrian reaches the crossing, not only at its
+    curb point, about 2 m and 1.5 s earlier (at constant speed, checked per policy step)."""
+    env = make()
+    u = env.unwrapped
+    safe_decel = u.config["pedestrians"]["safe_decel_mps2"]
+    entries = 0
+    for seed in range(12):
+        env.reset(seed=seed)
+        on_zebra, done = set(), False
+        while not done:
+            speed = u.speed
+            _, _, terminated, truncated, _ = env.step(HOLD)
+            done = terminated or truncated
+            for pid, p in u.peds.items():
+                if pid in on_zebra or pid not in u.sim.person.getIDList() or u.sim.person.getRoadID(pid) != ":C_c0":
+                    continue
+                on_zebra.add(pid)
+                gap = p["line"] - u.s + speed / u.config["policy_frequency"]  # at the start of this policy step
+                if gap > -u.ego_length and speed > 0.1:
+                    entries += 1
+                    assert gap >= stopping_distance(speed, safe_decel) - 0.5, (seed, pid, gap, speed)
+    assert entries >= 5

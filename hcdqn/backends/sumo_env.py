@@ -10,10 +10,13 @@ a walking stage over the crossing. Mapping onto SUMO:
 
 * walking speed           -> ``person.setSpeed`` (the person's maximum walking speed)
 * critical gap, safe step-off -> hcdqn ends the waiting stage (``person.removeStage``) when
-                             ``accepts_gap`` says so, exactly as on the highway backend
+                             ``accepts_gap`` says so, as on the highway backend, but judged for
+                             the moment the pedestrian reaches the crossing: from its curb point
+                             a SUMO pedestrian first walks through the walking area (about 2 m,
+                             1.5 s), so the car's gap is taken as it will be then, at its current
+                             speed. Without this, pedestrians stepped onto the zebra 1.5 s after
+                             their decision, in front of cars that could no longer stop.
 * hesitation              -> the person's speed is set to 0.05 m/s for its hesitation time
-* type                    -> also sets ``jmIgnoreFoeProb`` (distracted: 0.5, others 0), so a
-                             distracted pedestrian may walk on although a car is on the crossing
 * the native driver's ``jmCrossingGap`` (1 m) is how close a pedestrian may be before
   SUMO's own driver (``driver = "native"``) drives over the crossing.
 Jaywalkers are not supported (SUMO pedestrians cross on crossings only).
@@ -191,10 +194,12 @@ class SumoEnv(gym.Env):
         self.path = RoutePath(points)
         self.route_length = sum(lane.getLength(x) for x in lanes)
         self.crossings = []  # (crossing edge, near, far, centre s, edge on the ego's right, other edge)
+        self.crossing_ends = {}  # crossing edge -> the two ends of its centre line (x, y)
         for edge in sim.edge.getIDList():
             if not edge.startswith(":") or "_c" not in edge:
                 continue
             shape = lane.getShape(f"{edge}_0")
+            self.crossing_ends[edge] = (shape[0], shape[-1])
             mid = np.mean(np.asarray(shape), axis=0)
             s, lateral, _ = self.path.project(*mid)
             if abs(lateral) > 3.0 or not 0 < s < self.route_length:
@@ -245,6 +250,7 @@ class SumoEnv(gym.Env):
             start_pos = self._near_node_pos(start, node, 0.1)
             goal_pos = self._near_node_pos(goal, node, ARRIVAL_OFFSET_M)
             pid = spec.id
+            curb, ends = sim.simulation.convert2D(start, start_pos, 0), self.crossing_ends[crossing[0]]
             sim.person.add(pid, start, pos=start_pos, depart=self.t0 + spec.arrival_s)
             sim.person.appendWaitingStage(pid, 1e5, description="curb")
             sim.person.appendWalkingStage(pid, [start, goal], arrivalPos=goal_pos)
@@ -258,8 +264,8 @@ class SumoEnv(gym.Env):
                 "slowed": False,
                 "goal": goal,
                 "start": start,
-                "curb_frame": self.path.project(*sim.simulation.convert2D(start, start_pos, 0)),  # (s, lateral, segment)
-                "facing": 1.0 if spec.side > 0 else -1.0,
+                "curb_frame": self.path.project(*curb),  # (s, lateral, segment)
+                "walk_in_s": min(math.dist(curb, end) for end in ends) / spec.speed_mps,  # curb to the crossing
             }
 
     def _crossing_node(self, crossing: str) -> str:
@@ -356,7 +362,8 @@ class SumoEnv(gym.Env):
                 present = person.getIDList()
             gap = p["line"] - self.s
             if state == WAITING:
-                if pid in present and accepts_gap(p["spec"], gap, self.speed, self.ego_length, self.config):
+                gap_at_entry = gap - self.speed * p["walk_in_s"]  # the car's gap when the pedestrian reaches the crossing
+                if pid in present and accepts_gap(p["spec"], gap_at_entry, self.speed, self.ego_length, self.config):
                     person.removeStage(pid, 0)
                     p["state"] = CROSSING
                 else:

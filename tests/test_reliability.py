@@ -212,7 +212,7 @@ def test_killed_training_resumes_from_its_checkpoint(tmp_path, sig):
     training = pd.read_csv(out / "training.csv")
     assert training["step"].is_monotonic_increasing and training["episode"].is_unique
     assert list(training["episode"]) == list(range(1, len(training) + 1))  # none lost, none duplicated
-    assert training["step"].iloc[-1] >= 2900
+    assert training["step"].iloc[-1] > max(saved.step, 3000 - 200)  # an episode lasts at most 40 s = 200 steps
     final = DQNAgent.load(checkpoint)
     assert final.step >= 3000 and final.epsilon == pytest.approx(0.05)
     assert len(pd.read_csv(out / "episodes.csv")) == 2

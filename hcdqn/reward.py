@@ -42,13 +42,9 @@ def heading_weight(heading_rel: float, weight_min: float) -> float:
 
 
 def pedestrian_risk(ped: PedestrianState, ego_speed: float, params: RiskParams) -> float:
+    """Collision risk of one pedestrian; its lateral speed counts toward the car's path."""
     toward = -math.copysign(1.0, ped.lat) * ped.v_lat if ped.lat != 0.0 else abs(ped.v_lat)
     return collision_risk(ego_speed, ped.lon, ped.lat, toward, params)
-
-
-def pedestrian_risks(snapshot: Snapshot, params: RiskParams) -> list[float]:
-    """Risk of each pedestrian in `snapshot`, in its order."""
-    return [pedestrian_risk(ped, snapshot.ego.speed, params) for ped in snapshot.pedestrians]
 
 
 def added_waiting(previous: Snapshot, current: Snapshot) -> float:

@@ -53,7 +53,7 @@ def raw_steps_per_second(env, steps: int, ends: list[int]) -> tuple[float, int]:
             if alive:
                 speed = sim.vehicle.getSpeed(EGO_ID)
                 sim.vehicle.getDistance(EGO_ID)
-            any(EGO_ID in (c.collider, c.victim) for c in sim.simulation.getCollisions())
+            any(EGO_ID in (c.collider, c.victim) for c in sim.simulation.getCollisions())  # the env's collision check
             persons = sim.person.getIDList()
             for p in persons:
                 sim.person.getRoadID(p)

@@ -16,7 +16,7 @@ import torch
 class FlatAdam:
     def __init__(self, param: torch.Tensor, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
         self.param, self.lr, self.betas, self.eps = param, lr, betas, eps
-        self.exp_avg = torch.zeros_like(param, memory_format=torch.contiguous_format).detach()
+        self.exp_avg = torch.zeros_like(param)  # plain tensors: zeros_like does not copy requires_grad
         self.exp_avg_sq = torch.zeros_like(self.exp_avg)
         self.steps = 0
 

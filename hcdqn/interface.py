@@ -79,7 +79,8 @@ class Snapshot:
     pedestrians: list[PedestrianState]
     crosswalks: list[tuple[float, float]]  # (near edge, far edge) along the route [m]
     route_length: float  # [m]
-    collision: bool = False
+    collision: bool = False  # the ego touched a pedestrian
+    bystander_collisions: int = 0  # pedestrians hit by other cars so far this episode
     info: dict = field(default_factory=dict)  # backend extras, not used by the interface
 
 

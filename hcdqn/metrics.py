@@ -3,6 +3,8 @@
 Fed one snapshot per policy step (times below have that resolution, 0.2 s at 5 Hz).
 
 collision          1 if the car touched a pedestrian
+bystander_collisions  pedestrians hit by other cars (oncoming or background traffic); they do
+                   not end the episode and are not the ego's collisions
 success            1 if the car reached the end of its route
 episode_length_s   simulated time when the episode ended [s]
 ego_travel_time_s  time at which the car's rear cleared the last crosswalk [s]; NaN if it never did
@@ -31,6 +33,7 @@ from hcdqn.interface import Snapshot
 
 METRIC_NAMES = [
     "collision",
+    "bystander_collisions",
     "success",
     "episode_length_s",
     "ego_travel_time_s",
@@ -116,6 +119,7 @@ class EpisodeMetrics:
         jerk = np.abs(np.diff(accels) / np.diff(self.times)) if len(self.times) > 1 else np.zeros(0)
         return {
             "collision": int(self.collision),
+            "bystander_collisions": int(snap.bystander_collisions),
             "success": int(success),
             "episode_length_s": float(self.times[-1]),
             "ego_travel_time_s": float(cleared[0]) if cleared else math.nan,

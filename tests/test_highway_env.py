@@ -127,10 +127,53 @@ def test_check_env():
 def test_jaywalkers_and_oncoming_traffic_run():
     config = {"pedestrians": {"jaywalker_fraction": 1.0, "count": [3, 3]}, "traffic": {"oncoming_vehicles": 3}}
     env = gym.make("crosswalk-v0", config=config)
+    env.reset(seed=0)
+    assert len(env.unwrapped.road.vehicles) == 4
     info, *_ = drive(env, lambda u: HOLD)
     lines = [p.spec.crossing_s for p in env.unwrapped.road.pedestrians] + [p.crossing_s for p in env.unwrapped.road.pending]
     assert all(abs(line - 120.0) >= 8.0 for line in lines)
-    assert len(env.unwrapped.road.vehicles) == 4
+
+
+def test_oncoming_drivers_yield_and_collision_means_the_ego():
+    """Before the fix the yield rule "collided" in 11% of these episodes: oncoming IDM cars
+    (some routed back into the ego's lane at the road's end) ran pedestrians over."""
+    from hcdqn.agents.rules import RULES
+
+    env = gym.make("crosswalk-v0", config={"traffic": {"oncoming_vehicles": 4}})
+    policy = RULES["yield"](env.unwrapped.config)
+    outcomes = []
+    for seed in range(1_000_000, 1_000_040):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(policy.act(obs))
+            done = terminated or truncated
+            assert all(v.lane_index == ("c", "d", 0) for v in env.unwrapped.road.vehicles[1:])
+        outcomes.append((info["metrics"]["collision"], info["metrics"]["bystander_collisions"], info["metrics"]["success"]))
+    assert sum(c for c, _, _ in outcomes) == 0 and sum(b for _, b, _ in outcomes) == 0
+    assert all(s for *_, s in outcomes)
+
+
+def test_a_bystander_hit_is_counted_and_does_not_end_the_episode():
+    from hcdqn.backends.highway_crosswalk import OncomingVehicle
+
+    env = gym.make("crosswalk-v0", config={"pedestrians": {"safe_step_off": False}})
+    # starts at the far curb (side -1) at once, with a tiny critical gap: it steps in front of the car below
+    env.reset(seed=0, options={"pedestrians": [crossing_ped(arrival_s=0.0, gap_s=0.5, side=-1, speed=2.0)], "ego_speed": 0.0})
+    road = env.unwrapped.road
+    lane = road.network.get_lane(("c", "d", 0))
+    car = OncomingVehicle(road, lane.position(200.0 - 130.0, 0.0), lane.heading_at(0.0), 12.0)
+    road.vehicles.append(car)
+    terminated = truncated = False
+    for _ in range(20):
+        _, _, terminated, truncated, info = env.step(HOLD)
+        if info["metrics" if terminated or truncated else "collision"]:
+            break
+    assert road.bystander_collisions == 1 and not road.pedestrians  # hit, counted, taken off the road
+    assert not terminated and info["collision"] is False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(5)  # +2 m/s^2 to the end of the road
+    assert info["metrics"]["bystander_collisions"] == 1 and info["metrics"]["collision"] == 0
 
 
 def test_invalid_action_gets_a_one_line_error():

@@ -30,7 +30,7 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
-from highway_env.vehicle.objects import RoadObject
+from highway_env.vehicle.objects import Obstacle, RoadObject
 
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.pedestrian_model import (
@@ -46,6 +46,9 @@ from hcdqn.task import CrossingTask
 
 CURB_OFFSET_M = 0.6  # where pedestrians wait, beyond the curb
 SIDEWALK_M = 2.5
+# two unconnected lanes: an oncoming car that reaches the road's end drives on out of the
+# scene (joined at their ends, highway-env would route it back into the ego's lane)
+EGO_LANE, ONCOMING_LANE = ("a", "b", 0), ("c", "d", 0)
 PEDESTRIAN_COLOR = (255, 140, 0)
 ZEBRA_COLOR = (255, 255, 255)
 SIDEWALK_COLOR = (150, 150, 150)
@@ -66,7 +69,16 @@ HIGHWAY_KEYS = {
 }
 
 
-class EgoVehicle(Vehicle):
+class RecordsPedestrianHits:
+    """Remembers which vehicle hit a pedestrian (highway-env only marks both as crashed)."""
+
+    def handle_collisions(self, other: RoadObject, dt: float = 0) -> None:
+        super().handle_collisions(other, dt)
+        if isinstance(other, Pedestrian) and other.crashed and self not in other.hit_by:
+            other.hit_by.append(self)
+
+
+class EgoVehicle(RecordsPedestrianHits, Vehicle):
     """Longitudinal-only ego: follows its straight lane; speed clamped to [0, v_max]."""
 
     def __init__(self, road, position, speed: float, length: float, width: float, v_max: float) -> None:
@@ -89,6 +101,29 @@ class EgoVehicle(Vehicle):
         self.impact = None  # a collision is an actual overlap (``crashed``), not a predicted one
 
 
+class OncomingVehicle(RecordsPedestrianHits, IDMVehicle):
+    """An IDM driver in the opposite lane that yields to pedestrians on the road ahead of it.
+
+    While a pedestrian is crossing (or hesitating) at a line ahead of the car's front, IDM
+    treats that line as a standing obstacle: the car stops before it and waits until the
+    pedestrian has reached the far curb, as SUMO's drivers do at a zebra crossing."""
+
+    YIELD_LOOKAHEAD_M = 80.0
+
+    def act(self, action=None) -> None:
+        super().act(action)
+        if self.crashed:
+            return
+        front = self.position[0] - self.LENGTH / 2  # drives toward -x
+        lines = [p.position[0] for p in self.road.pedestrians if p.state == CROSSING and not p.crashed]
+        gaps = [front - x for x in lines if 0.0 < front - x < self.YIELD_LOOKAHEAD_M]
+        if gaps:
+            obstacle = Obstacle(self.road, [front - min(gaps), self.position[1]], math.pi)
+            self.action["acceleration"] = float(
+                np.clip(min(self.action["acceleration"], self.acceleration(self, obstacle)), -self.ACC_MAX, self.ACC_MAX)
+            )
+
+
 class Pedestrian(RoadObject):
     """A pedestrian: waits at the curb, accepts a gap, may hesitate, crosses, leaves."""
 
@@ -104,11 +139,12 @@ class Pedestrian(RoadObject):
         self.wait_time_s = 0.0
         self.hesitation_left = spec.hesitation_s
         self.solid = True
+        self.hit_by: list[Vehicle] = []
 
     def step(self, dt: float, ego: EgoVehicle, config: dict) -> None:
         gap = self.spec.crossing_s - (ego.position[0] + ego.LENGTH / 2)
         if self.state == WAITING:
-            if accepts_gap(self.spec, gap, ego.speed, ego.LENGTH, config):
+            if accepts_gap(self.spec, gap, ego.speed, ego.LENGTH, config) and self.accepts_oncoming_gaps(config):
                 self.state = CROSSING
             else:
                 self.wait_time_s += dt
@@ -128,6 +164,14 @@ class Pedestrian(RoadObject):
             self.heading = 0.0 if self.spec.exit_dir > 0 else math.pi
         self.lane_index = self.road.lane_at(self.position[1])
 
+    def accepts_oncoming_gaps(self, config: dict) -> bool:
+        """The same gap rule for every car in the opposite lane (front at its -x end)."""
+        return all(
+            accepts_gap(self.spec, v.position[0] - v.LENGTH / 2 - self.spec.crossing_s, v.speed, v.LENGTH, config)
+            for v in self.road.vehicles
+            if isinstance(v, OncomingVehicle) and not v.crashed
+        )
+
     def handle_collisions(self, other: RoadObject, dt: float = 0) -> None:
         if not isinstance(other, Pedestrian):
             super().handle_collisions(other, dt)
@@ -142,10 +186,11 @@ class CrosswalkRoad(Road):
         self.lane_width = config["road"]["lane_width_m"]
         self.pending = sorted(specs, key=lambda s: (s.arrival_s, s.id))
         self.pedestrians: list[Pedestrian] = []
+        self.bystander_collisions = 0  # pedestrians hit by a car other than the ego
         self.time = 0.0
 
     def lane_at(self, y: float):
-        return ("a", "b", 0) if y > -self.lane_width / 2 else ("b", "a", 0)
+        return EGO_LANE if y > -self.lane_width / 2 else ONCOMING_LANE
 
     def curbs(self) -> tuple[float, float]:
         """y of the right and the left waiting positions."""
@@ -162,6 +207,15 @@ class CrosswalkRoad(Road):
             self.pedestrians.append(ped)
             self.objects.append(ped)
 
+    def neighbour_vehicles(self, vehicle, lane_index=None):
+        """highway-env's car following, over vehicles only: a pedestrian on the sidewalk is within
+        ``on_lane``'s margin of the outer lane; drivers yield to crossing pedestrians explicitly."""
+        objects, self.objects = self.objects, [o for o in self.objects if not isinstance(o, Pedestrian)]
+        try:
+            return super().neighbour_vehicles(vehicle, lane_index)
+        finally:
+            self.objects = objects
+
     def step(self, dt: float) -> None:
         ego = self.vehicles[0]
         self.spawn_arrivals()
@@ -169,6 +223,11 @@ class CrosswalkRoad(Road):
             ped.step(dt, ego, self.config)
         super().step(dt)
         self.time += dt
+        self.vehicles = [v for v in self.vehicles if not (isinstance(v, OncomingVehicle) and v.position[0] < -v.LENGTH)]
+        for ped in [p for p in self.pedestrians if p.hit_by and ego not in p.hit_by]:
+            self.bystander_collisions += 1  # counted, and taken off the road; the ego's episode goes on
+            self.pedestrians.remove(ped)
+            self.objects.remove(ped)
 
 
 class SnapshotObservation(ObservationType):
@@ -276,8 +335,8 @@ class CrosswalkEnv(AbstractEnv):
         v_max = speed_limit_mps(cfg)
         net = RoadNetwork()
         c, s, n = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
-        net.add_lane("a", "b", StraightLane([0.0, 0.0], [length, 0.0], width=w, line_types=(s, c), speed_limit=v_max))
-        net.add_lane("b", "a", StraightLane([length, -w], [0.0, -w], width=w, line_types=(n, c), speed_limit=v_max))
+        net.add_lane(*EGO_LANE[:2], StraightLane([0.0, 0.0], [length, 0.0], width=w, line_types=(s, c), speed_limit=v_max))
+        net.add_lane(*ONCOMING_LANE[:2], StraightLane([length, -w], [0.0, -w], width=w, line_types=(n, c), speed_limit=v_max))
         specs = draw_pedestrians(self.np_random, cfg)
         if "pedestrians" in self._scene_options:
             specs = scripted_pedestrians(self._scene_options["pedestrians"])
@@ -295,12 +354,12 @@ class CrosswalkEnv(AbstractEnv):
     def _add_oncoming_traffic(self, count: int, length: float, v_max: float) -> None:
         if count == 0:
             return
-        lane = self.road.network.get_lane(("b", "a", 0))
+        lane = self.road.network.get_lane(ONCOMING_LANE)
         spacing = length / count
         for i in range(count):
             longitudinal = i * spacing + float(self.np_random.uniform(0, 0.5 * spacing))
             speed = float(self.np_random.uniform(0.6, 1.0)) * v_max
-            vehicle = IDMVehicle(self.road, lane.position(longitudinal, 0.0), lane.heading_at(longitudinal), speed)
+            vehicle = OncomingVehicle(self.road, lane.position(longitudinal, 0.0), lane.heading_at(longitudinal), speed)
             vehicle.target_speed = speed
             self.road.vehicles.append(vehicle)
 
@@ -328,7 +387,8 @@ class CrosswalkEnv(AbstractEnv):
             pedestrians=pedestrians,
             crosswalks=[(centre - width / 2, centre + width / 2)],
             route_length=self.config["road"]["length_m"],
-            collision=any(p.crashed for p in self.road.pedestrians),
+            collision=any(ego in p.hit_by for p in self.road.pedestrians),
+            bystander_collisions=self.road.bystander_collisions,
         )
 
     # -- highway-env hooks ----------------------------------------------------

@@ -310,6 +310,7 @@ class SumoEnv(gym.Env):
         self.sim.vehicle.setSpeedMode(EGO_ID, 31 if self.native else 0)
         self.speed, self.accel, self.s = speed, 0.0, ego_cfg["start_m"]
         self.collided = False
+        self.bystander_hits: set[str] = set()
         self.arrived = False
         self.last_snapshot = self.read_snapshot()
         return self.task.reset(self.last_snapshot)
@@ -345,10 +346,15 @@ class SumoEnv(gym.Env):
         self.s = self.start_m + vehicle.getDistance(EGO_ID)
 
     def _collision(self) -> bool:
-        """The first car-pedestrian collision of the ego (SUMO repeats it on later steps)."""
+        """The first car-pedestrian collision of the ego (SUMO repeats it on later steps); a
+        pedestrian hit by a background car is counted in ``bystander_hits`` instead."""
         for c in self.sim.simulation.getCollisions():
-            if EGO_ID in (c.collider, c.victim) and (c.type == "crossing" or c.victim in self.peds):
+            if c.type != "crossing" and c.victim not in self.peds:
+                continue
+            if EGO_ID in (c.collider, c.victim):
                 self.collided = True
+            else:
+                self.bystander_hits.add(c.victim if c.victim in self.peds else c.collider)
         return self.collided
 
     def _update_pedestrians(self, dt: float) -> None:
@@ -411,6 +417,7 @@ class SumoEnv(gym.Env):
             crosswalks=self.zones,
             route_length=self.route_length,
             collision=self.collided,
+            bystander_collisions=len(self.bystander_hits),
         )
 
     def close(self) -> None:

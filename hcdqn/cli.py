@@ -21,6 +21,9 @@ SUMMARY_VIEW = [
 ]
 
 
+VALUE_FLAGS = ("--svo", "--seeds", "--agents", "--env")
+
+
 class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> None:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -107,14 +110,9 @@ def _envs(args) -> list[str]:
 def _scenario_overrides(path: str | None) -> dict:
     if path is None:
         return {}
-    import tomllib
+    from hcdqn.scenario import scenario_overrides
 
-    from hcdqn.scenario import scenario_path
-
-    data = tomllib.loads(scenario_path(path).read_text())
-    data.pop("name", None)
-    data.pop("description", None)
-    return data
+    return scenario_overrides(path)
 
 
 def _spec_from_flags(args, name: str):
@@ -143,10 +141,21 @@ def print_summary(summary) -> None:
     print(view.to_string(index=False, float_format=lambda x: f"{x:.3f}"))
 
 
-def _run(spec, args) -> None:
+def _out(text: str) -> Path:
+    if not text.strip():
+        raise ConfigError(f"--out = {text!r} is invalid; allowed: a folder path")
+    return Path(text)
+
+
+def _count_failed(out: Path) -> int:
+    path = out / "failed.csv"
+    return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
+
+
+def _run(spec, args) -> int:
     from hcdqn.engines import run_experiment
 
-    out = Path(args.out)
+    out = _out(args.out)
     summary = run_experiment(
         spec,
         out,
@@ -163,9 +172,14 @@ def _run(spec, args) -> None:
 
         plot_results(out)
     print(f"results: {out}/ (episodes.csv, training.csv, summary.csv, config.json, plots/)")
+    failed = _count_failed(out)
+    if failed:
+        print(f"hcdqn: error: {failed} cell(s) failed; their errors are in {out / 'failed.csv'}", file=sys.stderr)
+        return 1
+    return 0
 
 
-def cmd_run(args) -> None:
+def cmd_run(args) -> int:
     from dataclasses import replace
 
     from hcdqn.experiment import load_spec
@@ -178,54 +192,27 @@ def cmd_run(args) -> None:
         changes["eval_episodes"] = args.episodes
     if args.seeds is not None:
         changes["seeds"] = _ints(args.seeds, "--seeds")
-    _run(replace(spec, **changes).validate() if changes else spec, args)
+    return _run(replace(spec, **changes).validate() if changes else spec, args)
 
 
-def cmd_evaluate(args) -> None:
-    import gymnasium as gym
+def cmd_evaluate(args) -> int:
+    from hcdqn.experiment import evaluate_run
 
-    from hcdqn.experiment import EPISODE_COLUMNS, env_config, evaluate, load_policy
-    from hcdqn.registration import BACKENDS, ENV_IDS
-    from hcdqn.results import CsvAppender, ensure_writable, write_summary
-
-    if args.env not in ENV_IDS:
-        raise ConfigError(f"--env = {args.env!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
-    run_dir = Path(args.run)
-    import json
-
-    run_path = run_dir / "run.json"
-    if not run_path.is_file():
-        raise ConfigError(f"run {run_dir}: no run.json (expected a folder RESULTS/cells/<run_id>)")
-    info = json.loads(run_path.read_text())
-    cell = info["cell"]
-    config = env_config(args.env, info["task_config"], cell["svo_deg"])
-    probe = gym.make(args.env, config=config)
-    spaces = probe.observation_space, probe.action_space
-    probe.close()
-    _, policy = load_policy(run_dir, *spaces)
-    out = ensure_writable(Path(args.out))
-    native = cell["agent"] == "native"
-    name = f"{cell['agent']}[{cell['variant']}]" if cell.get("variant") else cell["agent"]
-    label = name if args.env == cell["env_id"] else f"{name}<-{cell['env_id']}"
-    writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
-    video = Path(args.video) if args.video else None
-    for i, metrics in enumerate(evaluate(policy, args.env, config, args.episodes, native, video_dir=video)):
-        writer.write(
-            [{"run_id": info["run_id"], "env_id": args.env, "backend": BACKENDS[args.env], "agent": label,
-              "svo_deg": cell["svo_deg"], "seed": cell["seed"], "episode": i, **metrics}]
-        )  # fmt: skip
-    writer.close()
-    print_summary(write_summary(out))
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes = {args.episodes} is invalid; allowed: an integer >= 1")
+    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, _out(args.out), args.video))
+    return 0
 
 
-def cmd_plot(args) -> None:
+def cmd_plot(args) -> int:
     from hcdqn.plots import plot_results
 
     for path in plot_results(Path(args.results)):
         print(path)
+    return 0
 
 
-def cmd_demo(args) -> None:
+def cmd_demo(args) -> int:
     from hcdqn.experiment import ExperimentSpec
 
     spec = ExperimentSpec(
@@ -239,27 +226,41 @@ def cmd_demo(args) -> None:
     ).validate()
     print(f"hcdqn demo: {spec.description}; {args.steps} training steps per DQN, {args.episodes} evaluation episodes")
     args.engine, args.retries, args.resume, args.ray_address, args.no_plots = "local", 1, False, None, False
-    _run(spec, args)
+    return _run(spec, args)
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--svo -45,0`` as ``--svo=-45,0``: argparse would take the negative angle for a flag."""
+    out = []
+    for arg in argv:
+        if out and out[-1] in VALUE_FLAGS and arg.startswith("-") and arg[1:2].isdigit():
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(argv)
     try:
         if args.command in ("train", "compare"):
             spec = _spec_from_flags(args, args.command)
             if args.command == "train" and len(spec.expand()) != 1:
                 raise ConfigError("train runs one agent, SVO angle, seed and env; allowed: use compare for more")
-            _run(spec, args)
-        else:
-            {"run": cmd_run, "evaluate": cmd_evaluate, "plot": cmd_plot, "demo": cmd_demo}[args.command](args)
+            return _run(spec, args)
+        return {"run": cmd_run, "evaluate": cmd_evaluate, "plot": cmd_plot, "demo": cmd_demo}[args.command](args)
     except (ConfigError, MissingExtraError) as exc:
-        print(f"hcdqn: error: {exc}", file=sys.stderr)
+        print(f"hcdqn: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a read-only folder, a file limit
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"hcdqn: error: {exc.strerror or exc}{where}; rows written so far are kept", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         out = getattr(args, "out", None)
         print(f"hcdqn: interrupted; rows written so far are kept{f' in {out}' if out else ''}", file=sys.stderr)
         return 130
-    return 0
 
 
 if __name__ == "__main__":

@@ -7,9 +7,11 @@ process), so SUMO cells parallelise safely. A failing cell is retried
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
+import socket
 from multiprocessing import connection
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from hcdqn.experiment import Cell, ExperimentRunner, ExperimentSpec, format_erro
 
 ENGINES = ("local", "ray")
 FAULT_KILL_AGENT_ENV = "HCDQN_FAULT_KILL_AGENT"  # a local worker of this agent kills itself (tests only)
+PR_SET_PDEATHSIG = 1
 
 
 def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = False) -> dict:
@@ -33,8 +36,21 @@ def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = Fals
     return run_cell(cell, spec, Path(out), resume=resume)
 
 
+def exit_with_parent() -> None:
+    """Linux: the kernel sends SIGTERM to this worker when its parent dies, so that no orphan
+    keeps writing into cells/."""
+    parent = os.getppid()
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):  # not Linux: best effort
+        return
+    if os.getppid() != parent:  # the parent died before prctl
+        os._exit(1)
+
+
 def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn) -> None:
     """A local worker process: runs one cell and sends back ("ok", result) or ("error", message)."""
+    exit_with_parent()
     try:
         conn.send(("ok", _cell_worker(cell, spec, out, resume)))
     except BaseException as exc:  # reported to the parent, which records or retries it
@@ -142,11 +158,29 @@ def _run_processes(runner: ExperimentRunner, retries: int, workers: int, bar) ->
             process.join(5)
 
 
+def check_ray_address(address: str) -> None:
+    """A quick look before ``ray.init``, which retries an unreachable address for a minute or more."""
+    allowed = "allowed: auto (a cluster started with `ray start`), HOST:PORT or ray://HOST:PORT"
+    if address == "auto":
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--ray-address = {address!r} is invalid; {allowed}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=3).close()
+    except OSError as exc:
+        raise ConfigError(f"--ray-address = {address!r}: cannot connect ({exc.strerror or exc}); {allowed}") from None
+
+
 def _run_ray(runner: ExperimentRunner, retries: int, address: str | None, workers: int, bar) -> None:
     ray = require_extra("ray", "ray")
     if not ray.is_initialized():
         if address:
-            ray.init(address=address, log_to_driver=False)
+            check_ray_address(address)
+            try:
+                ray.init(address=address, log_to_driver=False)
+            except (ConnectionError, ValueError, RuntimeError) as exc:
+                raise ConfigError(f"--ray-address = {address!r}: no Ray cluster there ({str(exc).splitlines()[0][:160]})") from None
         else:
             ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
     # one process per task (max_calls=1): libsumo runs one simulation per process

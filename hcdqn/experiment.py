@@ -9,10 +9,12 @@ Rows are appended as cells complete; ``completed.txt`` lists finished cells, so
 
 from __future__ import annotations
 
+import contextlib
+import csv
 import json
 import math
+import re
 import time
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -31,12 +33,13 @@ from hcdqn.results import (
     FAILED_COLUMNS,
     TRAINING_COLUMNS,
     CsvAppender,
+    FolderLock,
     atomic_write_text,
     ensure_writable,
     write_config,
     write_summary,
 )
-from hcdqn.scenario import SCHEMA, parse_svo, resolve_config
+from hcdqn.scenario import SCHEMA, load_toml, parse_svo, resolve_config
 from hcdqn.video import record_video
 
 AGENTS = ("dqn", "qlearning", "constant", "ttc", "yield", "native")
@@ -86,32 +89,55 @@ class ExperimentSpec:
     description: str = ""
 
     def validate(self) -> ExperimentSpec:
+        """Types first (a TOML typo must not iterate over a string), then values; one-line errors."""
+        for key, kind in SPEC_TYPES.items():
+            _check_type(key, getattr(self, key), kind)
         for env_id in [*self.envs, *self.eval_envs]:
             if env_id not in ENV_IDS:
                 raise ConfigError(f"env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
         if not self.envs:
             raise ConfigError("envs = [] is invalid; allowed: a non-empty list of env ids")
+        if not self.cells:
+            for key in ("agents", "svo"):
+                if not getattr(self, key):
+                    raise ConfigError(f"{key} = [] is invalid; allowed: a non-empty list (or explicit cells)")
         for agent in self.agents + [c.get("agent", "") for c in self.cells]:
             if agent not in AGENTS:
                 raise ConfigError(f"agent = {agent!r} is invalid; allowed: one of {', '.join(AGENTS)}")
         self.svo = [parse_svo(v, "svo") for v in self.svo]
         for key, low in (("train_steps", 0), ("eval_episodes", 1), ("validation_episodes", 0)):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            if value < low:
                 raise ConfigError(f"{key} = {value!r} is invalid; allowed: an integer >= {low}")
-        if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
-            raise ConfigError(f"seeds = {self.seeds!r} is invalid; allowed: a non-empty list of integers >= 0")
-        for cell in self.cells:
+        if not self.seeds or any(not 0 <= s <= MAX_SEED for s in self.seeds):
+            raise ConfigError(f"seeds = {self.seeds!r} is invalid; allowed: a non-empty list of integers in [0, {MAX_SEED}]")
+        for key in ("envs", "agents", "svo", "seeds", "eval_envs"):
+            _refuse_repeats(key, getattr(self, key))
+        for i, cell in enumerate(self.cells):
             unknown = set(cell) - {"agent", "svo"}
             if unknown:
                 raise ConfigError(f"unknown key 'cells.{sorted(unknown)[0]}'; allowed: agent, svo")
-        names = set()
+            cell["svo"] = parse_svo(cell.get("svo", 0.0), f"cells[{i}].svo")
+        _refuse_repeats("cells", [(c["agent"], c["svo"]) for c in self.cells])
         for variant in self.variants:
             unknown = set(variant) - {"name", "dqn", "qlearning"}
-            if unknown or not isinstance(variant.get("name"), str) or variant["name"] in names:
-                key = sorted(unknown)[0] if unknown else "name"
-                raise ConfigError(f"variants.{key} is invalid; allowed: a unique name plus dqn and qlearning tables")
-            names.add(variant["name"])
+            if unknown:
+                raise ConfigError(f"unknown key 'variants.{sorted(unknown)[0]}'; allowed: name, dqn, qlearning")
+            name = variant.get("name")
+            if not isinstance(name, str) or not VARIANT_NAME.fullmatch(name):
+                raise ConfigError(
+                    f"variants.name = {name!r} is invalid; allowed: letters, digits and _ - . + =, starting "
+                    "with a letter or digit (it names a folder in cells/)"
+                )
+            for key in ("dqn", "qlearning"):
+                _check_type(f"variants.{key}", variant.get(key, {}), "table")
+        _refuse_repeats("variants.name", [v["name"] for v in self.variants])
+        angle = self.scenario.get("svo", {}).get("angle_deg") if isinstance(self.scenario.get("svo"), dict) else None
+        if angle is not None:
+            raise ConfigError(
+                f"scenario svo.angle_deg = {angle!r} is invalid in an experiment; allowed: leave it out (each cell's "
+                "angle comes from svo, --svo or cells)"
+            )
         for variant in [{}, *self.variants]:
             DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
@@ -123,7 +149,7 @@ class ExperimentSpec:
         return self
 
     def expand(self) -> list[Cell]:
-        pairs = [(c["agent"], parse_svo(c.get("svo", 0.0), "cells.svo")) for c in self.cells] or [
+        pairs = [(c["agent"], c["svo"]) for c in self.cells] or [
             (a, s) for a in self.agents for s in self.svo
         ]
         variants = [v["name"] for v in self.variants] or [""]
@@ -141,14 +167,50 @@ class ExperimentSpec:
         return {**getattr(self, agent), **variant.get(agent, {})}
 
 
+MAX_SEED = 2**32 - 1  # numpy's legacy seeding, which DQN training uses, stops there
+VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+=-]*")
+SPEC_TYPES = {
+    "name": "str", "description": "str", "envs": "strings", "agents": "strings", "eval_envs": "strings",
+    "svo": "angles", "seeds": "ints", "train_steps": "int", "eval_episodes": "int", "validation_episodes": "int",
+    "cells": "tables", "variants": "tables", "scenario": "table", "dqn": "table", "qlearning": "table",
+}  # fmt: skip
+TYPE_NAMES = {
+    "str": "a string", "int": "an integer", "table": "a table", "strings": "a list of strings",
+    "ints": "a list of integers", "tables": "a list of tables", "angles": "a list of angles (degrees or preset names)",
+}  # fmt: skip
+
+
+def _check_type(key: str, value, kind: str) -> None:
+    def is_int(x) -> bool:
+        return isinstance(x, int) and not isinstance(x, bool)
+
+    ok = {
+        "str": lambda v: isinstance(v, str),
+        "int": is_int,
+        "table": lambda v: isinstance(v, dict),
+        "strings": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
+        "ints": lambda v: isinstance(v, list) and all(is_int(x) for x in v),
+        "tables": lambda v: isinstance(v, list) and all(isinstance(x, dict) for x in v),
+        "angles": lambda v: isinstance(v, list) and all(isinstance(x, (str, int, float)) and not isinstance(x, bool) for x in v),
+    }[kind](value)
+    if not ok:
+        raise ConfigError(f"{key} = {value!r} is invalid; allowed: {TYPE_NAMES[kind]}")
+
+
+def _refuse_repeats(key: str, values: list) -> None:
+    seen = set()
+    for value in values:
+        if value in seen:
+            shown = values if key != "cells" else [f"{a}@{s:g}" for a, s in values]
+            raise ConfigError(f"{key} = {shown!r} is invalid; allowed: distinct values ({value!r} repeats; a cell would run twice)")
+        seen.add(value)
+
+
 def load_spec(path: str | Path) -> ExperimentSpec:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"experiment spec {path}: file not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"experiment spec {path}: not valid TOML ({exc})") from None
+    data = load_toml(path, "experiment spec")
     known = {f for f in ExperimentSpec.__dataclass_fields__}
     for key in data:
         if key not in known:
@@ -158,11 +220,7 @@ def load_spec(path: str | Path) -> ExperimentSpec:
 
 
 def _qlearning_config(values: dict, total_steps: int, seed: int) -> QLearningConfig:
-    known = QLearningConfig.__dataclass_fields__
-    for key in values:
-        if key not in known:
-            raise ConfigError(f"unknown key 'qlearning.{key}'; allowed: {', '.join(known)}")
-    return QLearningConfig(**{**values, "total_steps": total_steps, "seed": seed})
+    return QLearningConfig.from_dict({**values, "total_steps": total_steps, "seed": seed})
 
 
 def env_config(env_id: str, overrides: dict, svo_deg: float) -> dict:
@@ -282,6 +340,7 @@ class _TrainingLog:
         self.run_id = cell.run_id
         self.rows: list[dict] = []
         if keep_until_step is not None and path.exists() and path.stat().st_size:
+            CsvAppender(path, TRAINING_COLUMNS).close()  # checks the header and cuts a torn last line
             frame = pd.read_csv(path)
             frame = frame[frame["step"] <= keep_until_step]
             atomic_write_text(path, frame.to_csv(index=False))
@@ -315,10 +374,12 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
     # libsumo runs one simulation per process: a SUMO training env lives in a subprocess,
     # so that the validation env can live here
     asynchronous = BACKENDS[cell.env_id] == "sumo"
-    envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=asynchronous)
-    validation_env = None
-    try:
+    with contextlib.ExitStack() as cleanup:  # every env closed, and the log, whatever fails first
+        cleanup.callback(log.file.close)
+        envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=asynchronous)
+        cleanup.callback(envs.close)
         validation_env = make_env(cell.env_id, config)
+        cleanup.callback(validation_env.close)
 
         def validate(agent: DQNAgent) -> float:
             returns = [run_episode(validation_env, agent, VALIDATION_SEED_BASE + i)["return"] for i in range(spec.validation_episodes)]
@@ -336,11 +397,6 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
             progress=progress,
             validate=validate if spec.validation_episodes else None,
         )  # fmt: skip
-    finally:
-        envs.close()
-        if validation_env is not None:
-            validation_env.close()
-        log.file.close()
     best = best_checkpoint(checkpoint)
     run_info["evaluated_checkpoint"] = best.name
     run_info["best_validation_return"] = policy.best_score
@@ -369,23 +425,83 @@ def _train_qlearning(cell, spec, config, resolved, cell_dir, run_info):
     return policy, log.rows
 
 
-def load_policy(run_dir: Path, observation_space=None, action_space=None):
-    """The agent saved in a cell folder, for ``hcdqn evaluate``."""
+def read_run_info(run_dir: Path) -> dict:
+    """A cell folder's run.json, checked."""
     run_path = Path(run_dir) / "run.json"
     if not run_path.is_file():
-        raise ConfigError(f"run {run_dir}: no run.json (expected a folder results/<name>/cells/<run_id>)")
-    info = json.loads(run_path.read_text())
+        raise ConfigError(f"run {run_dir}: no run.json (expected a folder RESULTS/cells/<run_id>)")
+    try:
+        info = json.loads(read_text(run_path))
+        cell, task = info["cell"], info["task_config"]
+        fields = (cell["agent"], cell["env_id"], float(cell["svo_deg"]), int(cell["seed"]), dict(task), info["run_id"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"run {run_dir}: run.json is damaged ({type(exc).__name__}: {exc}); allowed: one written by hcdqn") from None
+    if fields[0] not in AGENTS:
+        raise ConfigError(f"run {run_dir}: agent = {fields[0]!r} in run.json is invalid; allowed: one of {', '.join(AGENTS)}")
+    if fields[1] not in ENV_IDS:
+        raise ConfigError(f"run {run_dir}: env_id = {fields[1]!r} in run.json is invalid; allowed: one of {', '.join(ENV_IDS)}")
+    return info
+
+
+def load_policy(run_dir: Path, observation_space=None, action_space=None):
+    """The agent saved in a cell folder, for ``hcdqn evaluate``."""
+    info = read_run_info(run_dir)
     agent = info["cell"]["agent"]
     if agent == "dqn":
         return info, DQNAgent.load(best_checkpoint(Path(run_dir) / "agent.pt"), observation_space, action_space)
     if agent == "qlearning":
-        task = info["task_config"]
-        qcfg = QLearningConfig(**info["qlearning"])
-        q = TabularQAgent(task, int(action_space.n) if action_space is not None else len(task["action"]["accelerations_mps2"]), qcfg)
-        data = np.load(Path(run_dir) / "qtable.npz")
-        q.q, q.visits = data["q"], data["visits"]
+        task = resolve_config(info["task_config"])
+        q = TabularQAgent(task, int(action_space.n) if action_space is not None else len(task["action"]["accelerations_mps2"]),
+                          QLearningConfig.from_dict(info.get("qlearning", {})))  # fmt: skip
+        path = Path(run_dir) / "qtable.npz"
+        try:
+            with np.load(path) as data:
+                table, visits = data["q"], data["visits"]
+        except FileNotFoundError:
+            raise ConfigError(f"run {run_dir}: no qtable.npz; allowed: a Q-learning cell folder that finished training") from None
+        except Exception as exc:  # zip, pickle and key errors of a damaged file
+            raise ConfigError(f"run {run_dir}: qtable.npz is damaged ({type(exc).__name__}); allowed: one written by hcdqn") from None
+        if table.shape != q.q.shape or visits.shape != q.q.shape:
+            raise ConfigError(f"run {run_dir}: qtable.npz has shape {table.shape}; allowed: {q.q.shape} for this run's config")
+        q.q, q.visits = table, visits
         return info, q
     return info, make_rule(agent, resolve_config(info["task_config"]))
+
+
+def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: Path, video: str | None = None) -> pd.DataFrame:
+    """``hcdqn evaluate``: a saved cell on any env, its rows replacing earlier ones of the same evaluation."""
+    if env_id not in ENV_IDS:
+        raise ConfigError(f"--env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
+    info = read_run_info(run_dir)
+    cell = info["cell"]
+    native = cell["agent"] == "native"
+    if native and BACKENDS[env_id] != "sumo":
+        raise ConfigError(f"agent = 'native' is invalid on {env_id}; allowed: SUMO envs only (SUMO's own driver)")
+    config = env_config(env_id, info["task_config"], cell["svo_deg"])
+    probe = make_env(env_id, config)
+    spaces = probe.observation_space, probe.action_space
+    probe.close()
+    _, policy = load_policy(run_dir, *spaces)
+    name = f"{cell['agent']}[{cell['variant']}]" if cell.get("variant") else cell["agent"]
+    label = name if env_id == cell["env_id"] else f"{name}<-{cell['env_id']}"
+    out = ensure_writable(out)
+    lock = FolderLock(out)
+    try:
+        key = (info["run_id"], env_id, label)
+        keep_rows(out / "episodes.csv", lambda row: tuple(row[i] for i in (0, 1, 3)) != key)  # evaluating again replaces
+        writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
+        try:
+            video_dir = Path(video) if video else None
+            for i, metrics in enumerate(evaluate(policy, env_id, config, episodes, native, video_dir=video_dir)):
+                writer.write(
+                    [{"run_id": info["run_id"], "env_id": env_id, "backend": BACKENDS[env_id], "agent": label,
+                      "svo_deg": cell["svo_deg"], "seed": cell["seed"], "episode": i, **metrics}]
+                )  # fmt: skip
+        finally:
+            writer.close()
+        return write_summary(out)
+    finally:
+        lock.release()
 
 
 # -- the whole experiment --------------------------------------------------------
@@ -409,30 +525,44 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
 
 
 class ExperimentRunner:
-    """Runs cells (inline or in worker processes) and appends their rows as they complete."""
+    """Runs cells (inline or in worker processes) and appends their rows as they complete.
+
+    It holds a lock on the results folder from start to ``finish``: a second run on the same
+    ``--out`` is refused rather than deleting the files the first one is writing."""
 
     def __init__(self, spec: ExperimentSpec, out: Path, resume: bool = False) -> None:
-        self.spec, self.out, self.resume = spec, ensure_writable(Path(out)), resume
-        self.completed_path = self.out / "completed.txt"
-        done = set(self.completed_path.read_text().split()) if resume and self.completed_path.exists() else set()
-        if not resume:
-            for name in ("episodes.csv", "training.csv", "failed.csv", "completed.txt", "summary.csv"):
-                (self.out / name).unlink(missing_ok=True)
+        self.spec, self.out, self.resume = spec, ensure_writable(out), resume
+        self.lock = FolderLock(self.out)
+        try:
+            self._open()
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _open(self) -> None:
+        spec, out = self.spec, self.out
+        self.completed_path = out / "completed.txt"
+        if self.completed_path.is_dir():
+            raise ConfigError(f"{self.completed_path}: is a folder; allowed: a text file of completed run ids (move it away)")
+        resolved = resolved_experiment(spec)
+        done: set[str] = set()
+        if self.resume:
+            check_same_experiment(out / "config.json", resolved)
+            if self.completed_path.exists():
+                done = set(read_text(self.completed_path).split()) & {c.run_id for c in spec.expand()}
+            for name in ("episodes.csv", "training.csv"):
+                keep_rows(out / name, lambda row: row[0] in done)
+            (out / "failed.csv").unlink(missing_ok=True)  # failed cells run again
         else:
-            self._drop_partial_rows(done)
+            for name in ("episodes.csv", "training.csv", "failed.csv", "completed.txt", "summary.csv"):
+                (out / name).unlink(missing_ok=True)
         self.done = done
         self.cells = [c for c in spec.expand() if c.run_id not in done]
-        write_config(self.out, resolved_experiment(spec))
-        self.episodes = CsvAppender(self.out / "episodes.csv", EPISODE_COLUMNS)
-        self.training = CsvAppender(self.out / "training.csv", TRAINING_COLUMNS)
-        self.failed = CsvAppender(self.out / "failed.csv", FAILED_COLUMNS)
-
-    def _drop_partial_rows(self, done: set[str]) -> None:
-        for name in ("episodes.csv", "training.csv"):
-            path = self.out / name
-            if path.exists() and path.stat().st_size:
-                frame = pd.read_csv(path)
-                atomic_write_text(path, frame[frame["run_id"].isin(done)].to_csv(index=False))
+        write_config(out, resolved)
+        self.episodes = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
+        self.training = CsvAppender(out / "training.csv", TRAINING_COLUMNS)
+        self.failed = CsvAppender(out / "failed.csv", FAILED_COLUMNS)
+        self.failures = 0
 
     def record(self, result: dict) -> None:
         self.training.write(result["training"])
@@ -444,11 +574,72 @@ class ExperimentRunner:
 
     def record_failure(self, run_id: str, error: str) -> None:
         self.failed.write([{"run_id": run_id, "error": error}])
+        self.failures += 1
 
     def finish(self) -> pd.DataFrame:
-        for appender in (self.episodes, self.training, self.failed):
-            appender.close()
-        return write_summary(self.out)
+        try:
+            for appender in (self.episodes, self.training, self.failed):
+                appender.close()
+            return write_summary(self.out)
+        finally:
+            self.lock.release()
+
+
+def check_same_experiment(config_path: Path, resolved: dict) -> None:
+    """Refuse a resume whose experiment differs from the one recorded in config.json."""
+    if not config_path.is_file():
+        return
+    try:
+        recorded = json.loads(read_text(config_path))["experiment"]
+    except (ValueError, KeyError, TypeError):
+        raise ConfigError(f"--resume: {config_path} is not an hcdqn config.json; allowed: a folder written by hcdqn") from None
+    now = json.loads(json.dumps(resolved, default=str))
+    key = first_difference(recorded, now)
+    if key is not None:
+        raise ConfigError(
+            f"--resume: the experiment differs from the one recorded in {config_path} at '{key}'; allowed: the same spec "
+            "and flags as the first run, or a new --out"
+        )
+
+
+def first_difference(a, b, path: str = "") -> str | None:
+    """The first key path where two JSON values differ, or None."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in [*a, *(k for k in b if k not in a)]:
+            if key not in a or key not in b:
+                return f"{path}.{key}".lstrip(".")
+            found = first_difference(a[key], b[key], f"{path}.{key}")
+            if found:
+                return found.lstrip(".")
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b)):
+            found = first_difference(x, y, f"{path}[{i}]")
+            if found:
+                return found.lstrip(".")
+        return None
+    return None if a == b else (path.lstrip(".") or "(top level)")
+
+
+def read_text(path: Path) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text; allowed: a file written by hcdqn (move it away)") from None
+
+
+def keep_rows(path: Path, keep: Callable[[list[str]], bool]) -> None:
+    """Keep the rows of a results CSV for which `keep(fields)` holds, byte for byte, dropping a torn last line."""
+    if not path.is_file() or not path.stat().st_size:
+        return
+    lines = read_text(path).splitlines(keepends=True)
+    header, rows = lines[0], lines[1:]
+    if header.rstrip("\r\n").split(",")[0] != "run_id":
+        raise ConfigError(f"{path}: not an hcdqn results file; allowed: a file written by hcdqn (move it away)")
+    if rows and not rows[-1].endswith("\n"):
+        rows = rows[:-1]  # torn by a crash mid-write
+    kept = [line for line in rows if keep(next(csv.reader([line]), [""]))]
+    atomic_write_text(path, header.rstrip("\r\n") + "\n" + "".join(line.rstrip("\r\n") + "\n" for line in kept))
 
 
 def format_error(exc: BaseException) -> str:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import fcntl
+import io
 import json
 import math
 import os
@@ -24,8 +26,10 @@ SUMMARY_KEYS = ["env_id", "agent", "svo_deg"]
 FAILED_COLUMNS = ["run_id", "error"]
 
 
-def ensure_writable(folder: Path) -> Path:
+def ensure_writable(folder: Path, flag: str = "--out") -> Path:
     """Create `folder` and check it is writable, with a one-line error otherwise."""
+    if str(folder).strip() == "":
+        raise ConfigError(f"{flag} = '' is invalid; allowed: a folder path")
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -33,30 +37,73 @@ def ensure_writable(folder: Path) -> Path:
         probe.write_text("ok")
         probe.unlink()
     except OSError as exc:
-        raise ConfigError(f"--out {folder}: not writable ({exc.strerror or exc})") from None
+        raise ConfigError(f"{flag} {folder}: not writable ({exc.strerror or exc})") from None
     return folder
 
 
 class CsvAppender:
-    """Appends rows to a CSV with a fixed header, flushing each row, so a killed run keeps them."""
+    """Appends rows to a CSV with a fixed header, fsynced after each write, so a killed run keeps them.
+
+    Rows are written whole or not at all: a write that fails (a full disk) is cut back, and a
+    torn last line left by a crash is cut off when the file is opened again."""
 
     def __init__(self, path: Path, columns: list[str]) -> None:
         self.path, self.columns = Path(path), columns
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self.file = open(self.path, "a", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=columns, extrasaction="ignore")
-        if new:
-            self.writer.writeheader()
-            self.file.flush()
+        if self.path.is_dir():
+            raise ConfigError(f"{self.path}: is a folder; allowed: a CSV file (move the folder away)")
+        self.file = open(self.path, "a+", newline="")
+        try:
+            self._check_header()
+        except BaseException:
+            self.file.close()
+            raise
+
+    def _check_header(self) -> None:
+        self.file.seek(0)
+        first = self.file.readline()
+        if not first:
+            self._append([self.columns])
+            return
+        if first.rstrip("\r\n") != ",".join(self.columns):
+            raise ConfigError(
+                f"{self.path}: its header is not hcdqn's ({first.strip()[:60]!r}...); allowed: a file written by this "
+                "hcdqn version (use another --out, or move the file away)"
+            )
+        repair_tail(self.file)
 
     def write(self, rows: list[dict]) -> None:
-        for row in rows:
-            self.writer.writerow({k: _cell(row.get(k)) for k in self.columns})
-        self.file.flush()
-        os.fsync(self.file.fileno())
+        self._append([[_cell(row.get(k)) for k in self.columns] for row in rows])
+
+    def _append(self, rows: list[list]) -> None:
+        buffer = io.StringIO()
+        csv.writer(buffer, lineterminator="\n").writerows(rows)
+        self.file.seek(0, os.SEEK_END)
+        start = self.file.tell()
+        try:
+            self.file.write(buffer.getvalue())
+            self.file.flush()
+            os.fsync(self.file.fileno())
+        except BaseException:
+            self.file.truncate(start)  # whole rows or none
+            raise
 
     def close(self) -> None:
         self.file.close()
+
+
+def repair_tail(file) -> None:
+    """Cut a text file opened for update back to its last complete line."""
+    file.seek(0, os.SEEK_END)
+    size = file.tell()
+    if not size:
+        return
+    raw = file.buffer if hasattr(file, "buffer") else file
+    raw.seek(max(0, size - 65536))
+    tail = raw.read()
+    if tail.endswith(b"\n"):
+        return
+    cut = tail.rfind(b"\n")
+    file.truncate(size - len(tail) + cut + 1 if cut >= 0 else 0)
 
 
 def _cell(value):
@@ -67,12 +114,55 @@ def _cell(value):
     return value
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+FILE_MODE = 0o666 & ~_umask()  # what open() would give a new file
+
+
 def atomic_write_text(path: Path, text: str) -> None:
+    """Write `text` to `path` through a fsynced temporary file and a rename: never half a file."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, FILE_MODE)  # mkstemp's 0600 would hide results from a group on shared storage
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class FolderLock:
+    """An exclusive lock on a results folder, held for a whole run; a second run is refused."""
+
+    def __init__(self, folder: Path) -> None:
+        self.path = Path(folder) / ".hcdqn.lock"
+        self.file = open(self.path, "a+")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.seek(0)
+            owner = self.file.read().strip() or "?"
+            self.file.close()
+            raise ConfigError(
+                f"--out {folder}: in use by another hcdqn run (pid {owner}); allowed: a folder no other run is writing"
+            ) from None
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(str(os.getpid()))
+        self.file.flush()
+
+    def release(self) -> None:
+        if not self.file.closed:
+            fcntl.flock(self.file, fcntl.LOCK_UN)
+            self.file.close()
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

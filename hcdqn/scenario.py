@@ -9,6 +9,7 @@ the key and what is allowed.
 from __future__ import annotations
 
 import copy
+import datetime
 import math
 import tomllib
 from dataclasses import dataclass
@@ -32,7 +33,7 @@ class Field:
     """One config key: its default, its kind and its allowed range."""
 
     default: Any
-    kind: str  # "int", "float", "bool", "str", "range" (a [low, high] pair), "floats", "mix", "svo", "actions"
+    kind: str  # "int", "float", "bool", "str", "range" (a [low, high] pair), "ints", "mix", "svo", "actions"
     low: float | None = None
     high: float | None = None
     choices: tuple[str, ...] | None = None
@@ -49,6 +50,7 @@ class Field:
             return f"a table of non-negative weights over {', '.join(PEDESTRIAN_TYPES)} with a positive sum"
         kind = {
             "range": "a [low, high] pair of numbers",
+            "ints": "a non-empty list of integers",
             "int": "an integer",
             "float": "a number",
             "bool": "true or false",
@@ -215,6 +217,10 @@ def _validate(name: str, value: Any, spec: Field) -> Any:
         if low > high:
             raise fail()
         return [low, high]
+    if spec.kind == "ints":
+        if not isinstance(value, (list, tuple)) or not value or any(not isinstance(v, int) or isinstance(v, bool) for v in value):
+            raise fail()
+        return [int(number(v)) for v in value]
     if spec.kind == "svo":
         return parse_svo(value, name)
     if spec.kind == "actions":
@@ -227,6 +233,18 @@ def _validate(name: str, value: Any, spec: Field) -> Any:
             raise fail()
         return weights
     raise AssertionError(spec.kind)
+
+
+def validate_table(values: Any, schema: dict[str, Field], prefix: str) -> dict:
+    """Check a flat table of values (e.g. hyperparameters) against `schema`; returns the validated values."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"{prefix} = {values!r} is invalid; allowed: a table of {', '.join(schema)}")
+    out = {}
+    for key, value in values.items():
+        if key not in schema:
+            raise ConfigError(f"unknown key '{prefix}.{key}'; allowed: {', '.join(schema)}")
+        out[key] = _validate(f"{prefix}.{key}", value, schema[key])
+    return out
 
 
 def _is_number(x: Any) -> bool:
@@ -300,19 +318,47 @@ def _check_consistency(config: dict) -> None:
 
 def load_scenario(source: str | Path | None, overrides: dict | None = None, extra_keys: dict | None = None) -> dict:
     """Load a scenario TOML (a path, or a name in ``scenarios/``), then apply `overrides`."""
-    if source is None:
-        data: dict = {}
-    else:
-        path = scenario_path(source)
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"scenario file {path}: not valid TOML ({exc})") from None
-        data.pop("name", None)
-        data.pop("description", None)
+    data = scenario_overrides(source) if source is not None else {}
     config = resolve_config(data, extra_keys=extra_keys)
     return resolve_config(overrides, base=config, extra_keys=extra_keys) if overrides else config
+
+
+def scenario_overrides(source: str | Path) -> dict:
+    """A scenario file's config keys (without its ``name`` and ``description``)."""
+    path = scenario_path(source)
+    data = load_toml(path, "scenario file")
+    for key in ("name", "description"):
+        if not isinstance(data.pop(key, ""), str):
+            raise ConfigError(f"scenario file {path}: {key} is invalid; allowed: a string")
+    return data
+
+
+def load_toml(path: Path, what: str) -> dict:
+    """A TOML file as a dict, with a one-line error for anything that is not plain TOML data."""
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+        data = tomllib.loads(text)
+    except FileNotFoundError:
+        raise ConfigError(f"{what} {path}: file not found") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path}: not UTF-8 text; allowed: a UTF-8 TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{what} {path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} {path}: cannot be read ({exc.strerror or exc})") from None
+    _refuse_datetimes(data, f"{what} {path}", "")
+    return data
+
+
+def _refuse_datetimes(value: Any, where: str, key: str) -> None:
+    if isinstance(value, (datetime.date, datetime.time)):
+        raise ConfigError(f"{where}: {key} = {value.isoformat()} is invalid; allowed: numbers, strings, lists and tables (no dates)")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _refuse_datetimes(v, where, f"{key}.{k}" if key else str(k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _refuse_datetimes(v, where, f"{key}[{i}]")
 
 
 def scenario_path(source: str | Path) -> Path:

@@ -24,8 +24,10 @@ import torch.nn.functional as F
 
 from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.errors import ConfigError
+from hcdqn.scenario import Field, validate_table
 
 CHECKPOINT_FORMAT = "hcdqn-dqn-2"  # 2: one flat parameter per network, FlatAdam state
+CHECKPOINT_KEYS = ("obs_shape", "n_actions", "config", "q", "target", "optimizer", "step", "updates", "episodes", "rng", "buffer")
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "sigmoid": torch.sigmoid}
 # each activation's derivative, written with its output h
 ACTIVATION_SLOPES = {"relu": lambda h: h > 0, "tanh": lambda h: 1.0 - h * h, "sigmoid": lambda h: h * (1.0 - h)}
@@ -68,38 +70,55 @@ class DQNConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> DQNConfig:
-        known = {f.name: f for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ConfigError(f"unknown key 'dqn.{key}'; allowed: {', '.join(known)}")
-        cfg = cls(**{k: (tuple(v) if k == "hidden_sizes" else v) for k, v in values.items()})
+        checked = validate_table(values, DQN_SCHEMA, "dqn")
+        cfg = cls(**{k: (tuple(v) if k == "hidden_sizes" else v) for k, v in checked.items()})
         cfg.validate()
         return cfg
 
     def validate(self) -> None:
-        choices = {
-            "activation": ACTIVATIONS,
-            "optimizer": ("adam", "sgd"),
-            "loss": ("huber", "mse"),
-            "target_update": ("hard", "polyak"),
-            "epsilon_schedule": ("linear", "exponential"),
-            "device": ("cpu", "cuda", "auto"),
-        }
-        for key, allowed in choices.items():
-            if getattr(self, key) not in allowed:
-                raise ConfigError(f"dqn.{key} = {getattr(self, key)!r} is invalid; allowed: one of {', '.join(allowed)}")
-        positive = ("total_steps", "batch_size", "buffer_size", "train_freq", "gradient_steps", "target_update_interval")
-        for key in positive:
-            value = getattr(self, key)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"dqn.{key} = {value!r} is invalid; allowed: an integer >= 1")
-        for key in ("learning_rate", "gamma", "tau", "epsilon_start", "epsilon_end", "exploration_fraction"):
-            value = getattr(self, key)
-            low, high = (1e-12, 10.0) if key == "learning_rate" else (0.0, 1.0)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
-                raise ConfigError(f"dqn.{key} = {value!r} is invalid; allowed: a number in [{low:g}, {high:g}]")
-        if not self.hidden_sizes or any(not isinstance(h, int) or h < 1 for h in self.hidden_sizes):
-            raise ConfigError(f"dqn.hidden_sizes = {list(self.hidden_sizes)!r} is invalid; allowed: a non-empty list of integers >= 1")
+        """Every value against ``DQN_SCHEMA``, then the ones that depend on each other."""
+        validate_table(asdict(self), DQN_SCHEMA, "dqn")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"dqn.batch_size = {self.batch_size} is invalid; allowed: at most dqn.buffer_size ({self.buffer_size})"
+            )
+
+
+BIG = 10**12
+DQN_SCHEMA = {
+    "total_steps": Field(30_000, "int", 1, BIG),
+    "learning_rate": Field(5e-4, "float", 1e-12, 10.0),
+    "gamma": Field(0.99, "float", 0.0, 1.0),
+    "hidden_sizes": Field([128, 128], "ints", 1, 65_536),
+    "activation": Field("relu", "str", choices=tuple(ACTIVATIONS)),
+    "optimizer": Field("adam", "str", choices=("adam", "sgd")),
+    "adam_beta1": Field(0.9, "float", 0.0, 0.999999),
+    "adam_beta2": Field(0.999, "float", 0.0, 0.999999),
+    "adam_eps": Field(1e-8, "float", 0.0, 1.0),
+    "sgd_momentum": Field(0.9, "float", 0.0, 1.0),
+    "loss": Field("huber", "str", choices=("huber", "mse")),
+    "buffer_size": Field(100_000, "int", 1, 10**9),
+    "batch_size": Field(64, "int", 1, 10**6),
+    "learning_starts": Field(1_000, "int", 0, BIG),
+    "train_freq": Field(1, "int", 1, 10**6),
+    "gradient_steps": Field(1, "int", 1, 10**4),
+    "target_update": Field("hard", "str", choices=("hard", "polyak")),
+    "target_update_interval": Field(500, "int", 1, BIG),
+    "tau": Field(0.005, "float", 0.0, 1.0),
+    "double_dqn": Field(True, "bool"),
+    "epsilon_schedule": Field("linear", "str", choices=("linear", "exponential")),
+    "epsilon_start": Field(1.0, "float", 0.0, 1.0),
+    "epsilon_end": Field(0.05, "float", 0.0, 1.0),
+    "exploration_fraction": Field(0.3, "float", 0.0, 1.0),
+    "epsilon_decay": Field(1e-4, "float", 0.0, 1e3),
+    "max_grad_norm": Field(10.0, "float", 1e-9, 1e9),
+    "seed": Field(0, "int", 0, 2**32 - 1),
+    "device": Field("cpu", "str", choices=("cpu", "cuda", "auto")),
+    "torch_threads": Field(1, "int", 1, 1024),
+    "checkpoint_interval": Field(0, "int", 0, BIG),
+    "save_buffer": Field(False, "bool"),
+    "validation_interval": Field(0, "int", 0, BIG),
+}
 
 
 class QNetwork(nn.Module):
@@ -381,6 +400,18 @@ class DQNAgent:
             raise ConfigError(
                 f"checkpoint {path}: format {state['format']} is from another hcdqn version; allowed: {CHECKPOINT_FORMAT} (retrain)"
             )
+        missing = [key for key in CHECKPOINT_KEYS if key not in state]
+        if missing:
+            raise ConfigError(f"checkpoint {path}: damaged, no {', '.join(missing)}; allowed: a checkpoint written by hcdqn")
+        try:
+            return cls._from_state(state, path, observation_space, action_space)
+        except ConfigError:
+            raise
+        except Exception as exc:  # a tensor of the wrong shape, a mangled RNG state, ...
+            raise ConfigError(f"checkpoint {path}: damaged ({type(exc).__name__}: {exc})".splitlines()[0][:300]) from None
+
+    @classmethod
+    def _from_state(cls, state: dict, path, observation_space, action_space) -> DQNAgent:
         obs_shape, n_actions = tuple(state["obs_shape"]), state["n_actions"]
         if observation_space is not None and tuple(observation_space.shape) != obs_shape:
             raise ConfigError(

@@ -13,11 +13,12 @@ state-action visits.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from hcdqn.interface import EGO_FEATURES
+from hcdqn.scenario import Field, validate_table
 
 
 @dataclass
@@ -33,6 +34,25 @@ class QLearningConfig:
     lateral_bins: int = 5
     tta_bins: int = 5
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        validate_table(asdict(self), QLEARNING_SCHEMA, "qlearning")
+
+    @classmethod
+    def from_dict(cls, values: dict) -> QLearningConfig:
+        return cls(**validate_table(values, QLEARNING_SCHEMA, "qlearning"))
+
+
+QLEARNING_SCHEMA = {
+    "total_steps": Field(30_000, "int", 1, 10**12),
+    "learning_rate": Field(0.1, "float", 1e-12, 1.0),
+    "gamma": Field(0.99, "float", 0.0, 1.0),
+    "epsilon_start": Field(1.0, "float", 0.0, 1.0),
+    "epsilon_end": Field(0.05, "float", 0.0, 1.0),
+    "exploration_fraction": Field(0.5, "float", 0.0, 1.0),
+    **{f"{name}_bins": Field(n, "int", 1, 1000) for name, n in (("speed", 6), ("distance", 8), ("lateral", 5), ("tta", 5))},
+    "seed": Field(0, "int", 0, 2**32 - 1),
+}
 
 
 class TabularQAgent:

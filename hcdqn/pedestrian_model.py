@@ -12,12 +12,14 @@ spawn rule is what makes every default episode solvable.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from hcdqn.scenario import PEDESTRIAN_TYPES
+from hcdqn.errors import ConfigError
+from hcdqn.scenario import PEDESTRIAN_TYPES, Field, validate_table
 
 # critical gap [s] mean and sd, chance of hesitating, its duration range [s], speed factor
 TYPE_PARAMS = {
@@ -84,9 +86,66 @@ def draw_pedestrians(rng: np.random.Generator, config: dict) -> list[PedestrianS
     return specs
 
 
-def scripted_pedestrians(items) -> list[PedestrianSpec]:
-    """PedestrianSpecs from specs or dicts (reset option ``pedestrians``)."""
-    return [item if isinstance(item, PedestrianSpec) else PedestrianSpec(**item) for item in items]
+def pedestrian_fields(config: dict) -> dict[str, Field]:
+    """The fields of a scripted pedestrian (reset option ``pedestrians``), with their defaults."""
+    road, centre = config["road"]["length_m"], config["crosswalk"]["position_m"]
+    return {
+        "id": Field("", "str", help="unique name; default ped<i>"),
+        "kind": Field("average", "str", choices=PEDESTRIAN_TYPES),
+        "arrival_s": Field(0.0, "float", 0.0, 3600.0, help="time it reaches its curb [s]"),
+        "side": Field(1, "int", -1, 1, help="+1: starts at the ego's right curb, -1: at its left"),
+        "speed_mps": Field(1.3, "float", 0.1, 5.0, help="walking speed [m/s]"),
+        "critical_gap_s": Field(3.5, "float", 0.0, 60.0, help="smallest time gap to the car it accepts [s]"),
+        "hesitation_s": Field(0.0, "float", 0.0, 60.0, help="how long it pauses when the car is close [s]"),
+        "crossing_s": Field(centre, "float", 0.0, road, help="its crossing line along the route [m]"),
+        "jaywalker": Field(False, "bool", help="crosses away from the crosswalk"),
+        "exit_dir": Field(-1, "int", -1, 1, help="walks on along the sidewalk: +1 downstream, -1 upstream"),
+    }
+
+
+def scripted_pedestrians(items, config: dict) -> list[PedestrianSpec]:
+    """PedestrianSpecs from specs or (partial) dicts, each field checked; omitted fields take their defaults."""
+    if not isinstance(items, (list, tuple)):
+        raise ConfigError(f"options.pedestrians = {items!r} is invalid; allowed: a list of PedestrianSpecs or tables")
+    fields = pedestrian_fields(config)
+    specs = []
+    for i, item in enumerate(items):
+        values = dataclasses.asdict(item) if isinstance(item, PedestrianSpec) else item
+        checked = validate_table(values, fields, f"options.pedestrians[{i}]")
+        for key in ("side", "exit_dir"):
+            if checked.get(key) == 0:
+                raise ConfigError(f"options.pedestrians[{i}].{key} = 0 is invalid; allowed: 1 or -1")
+        spec = PedestrianSpec(**{k: f.default for k, f in fields.items()} | checked)
+        specs.append(spec if spec.id else dataclasses.replace(spec, id=f"ped{i}"))
+    ids = [spec.id for spec in specs]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"options.pedestrians ids = {ids} are invalid; allowed: distinct ids")
+    return specs
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """Checked ``reset(options=...)``: scripted pedestrians and the ego's initial speed, or None."""
+
+    pedestrians: list[PedestrianSpec] | None = None
+    ego_speed: float | None = None
+
+    @classmethod
+    def parse(cls, options, config: dict, backend_keys: tuple[str, ...] = ()) -> SceneOptions:
+        if options is None:
+            return cls()
+        allowed = ("pedestrians", "ego_speed", *backend_keys)
+        if not isinstance(options, dict):
+            raise ConfigError(f"options = {options!r} is invalid; allowed: a dict with keys {', '.join(allowed)}")
+        for key in options:
+            if key not in allowed:
+                raise ConfigError(f"unknown key 'options.{key}'; allowed: {', '.join(allowed)}")
+        peds = options.get("pedestrians")
+        speed = options.get("ego_speed")
+        if speed is not None:
+            v_max = config["road"]["speed_limit_kmh"] / 3.6
+            speed = validate_table({"ego_speed": speed}, {"ego_speed": Field(0.0, "float", 0.0, v_max)}, "options")["ego_speed"]
+        return cls(scripted_pedestrians(peds, config) if peds is not None else None, speed)
 
 
 def stopping_distance(speed: float, decel: float) -> float:

@@ -66,13 +66,30 @@ def test_sumo_native_driver_yields(make):
     assert info["metrics"]["max_decel"] > 1.0  # it braked for the pedestrian
 
 
-def test_second_instance_in_one_process_is_refused(make):
+def test_second_simulation_in_one_process_is_refused(make):
     first = make()
+    second = make("sumo-intersection-v0")  # making an env starts nothing: SUMO starts at the first reset
+    first.reset(seed=0)
     with pytest.raises(RuntimeError, match="already running in this process"):
-        gym.make("sumo-intersection-v0")
+        second.reset(seed=0)
     first.close()
-    second = make("sumo-intersection-v0")
     second.reset(seed=0)
+    with pytest.raises(RuntimeError, match="already running in this process"):
+        first.reset(seed=0)  # a closed env cannot take the simulation back from a live one
+    assert second.unwrapped.net_name == "intersection"
+    second.unwrapped.step(HOLD)  # unwrapped: gymnasium's passive checker trips over the refused first reset
+
+
+def test_an_env_deleted_without_close_frees_the_simulation():
+    env = gym.make("sumo-crosswalk-v0")
+    env.reset(seed=0)
+    del env  # no close(): the weak reference lets it go, and its simulation with it
+    other = gym.make("sumo-crosswalk-v0")
+    try:
+        other.reset(seed=0)
+        other.step(HOLD)
+    finally:
+        other.close()
 
 
 def test_same_seed_same_episode(make):
@@ -87,8 +104,7 @@ def test_same_seed_same_episode(make):
 @pytest.mark.parametrize("env_id", ["sumo-crosswalk-v0", "sumo-intersection-v0"])
 def test_check_env(make, env_id):
     env = make(env_id)
-    # the close check builds a second env while this one is open, which libsumo cannot do
-    check_env(env.unwrapped, skip_close_check=True)
+    check_env(env.unwrapped)  # with its close check, which makes and closes a second env
     env.close()
     env.close()  # closing twice is allowed
 

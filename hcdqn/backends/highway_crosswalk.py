@@ -38,10 +38,11 @@ from hcdqn.pedestrian_model import (
     PedestrianSpec,
     accepts_gap,
     draw_pedestrians,
-    scripted_pedestrians,
+    SceneOptions,
     time_to_arrival,
 )
-from hcdqn.scenario import load_scenario, resolve_config, speed_limit_mps
+from hcdqn.errors import ConfigError
+from hcdqn.scenario import default_config, load_scenario, resolve_config, speed_limit_mps
 from hcdqn.task import CrossingTask
 
 CURB_OFFSET_M = 0.6  # where pedestrians wait, beyond the curb
@@ -67,6 +68,7 @@ HIGHWAY_KEYS = {
     "neighbour_vehicles_connected_lanes": False,
     "other_vehicles_type": "highway_env.vehicle.behavior.IDMVehicle",
 }
+SUMO_DEFAULTS = default_config()["sumo"]  # the schema's sumo section, which this env refuses to change
 
 
 class RecordsPedestrianHits:
@@ -302,9 +304,12 @@ class CrosswalkEnv(AbstractEnv):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None, scenario: str | None = None) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            allowed = ", ".join(repr(m) for m in (None, *self.metadata["render_modes"]))
+            raise ConfigError(f"render_mode = {render_mode!r} is invalid; allowed: one of {allowed}")
         if scenario is not None:  # the scenario file first, then `config` over it
             config = load_scenario(scenario, config, extra_keys=HIGHWAY_KEYS)
-        self._scene_options: dict = {}
+        self._scene_options = SceneOptions()
         self.task: CrossingTask | None = None
         self.last_snapshot: Snapshot | None = None
         self._outcome = None
@@ -316,6 +321,12 @@ class CrosswalkEnv(AbstractEnv):
 
     def configure(self, config: dict | None) -> None:
         self.config = resolve_config(config, base=self.config, extra_keys=HIGHWAY_KEYS)
+        if self.config["sumo"] != SUMO_DEFAULTS:
+            key = next(k for k in SUMO_DEFAULTS if self.config["sumo"][k] != SUMO_DEFAULTS[k])
+            raise ConfigError(
+                f"sumo.{key} = {self.config['sumo'][key]!r} is invalid for crosswalk-v0; allowed: {SUMO_DEFAULTS[key]!r} "
+                "(sumo keys apply to SUMO envs only)"
+            )
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"
         self.task = CrossingTask(self.config)
@@ -338,12 +349,13 @@ class CrosswalkEnv(AbstractEnv):
         net.add_lane(*EGO_LANE[:2], StraightLane([0.0, 0.0], [length, 0.0], width=w, line_types=(s, c), speed_limit=v_max))
         net.add_lane(*ONCOMING_LANE[:2], StraightLane([length, -w], [0.0, -w], width=w, line_types=(n, c), speed_limit=v_max))
         specs = draw_pedestrians(self.np_random, cfg)
-        if "pedestrians" in self._scene_options:
-            specs = scripted_pedestrians(self._scene_options["pedestrians"])
+        if self._scene_options.pedestrians is not None:
+            specs = self._scene_options.pedestrians
         self.road = CrosswalkRoad(net, cfg, specs, self.np_random, record_history=cfg["show_trajectories"])
         ego_cfg = cfg["ego"]
         speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
-        speed = float(self._scene_options.get("ego_speed", speed))
+        if self._scene_options.ego_speed is not None:
+            speed = self._scene_options.ego_speed
         x = ego_cfg["start_m"] - ego_cfg["length_m"] / 2
         ego = EgoVehicle(self.road, [x, 0.0], speed, ego_cfg["length_m"], ego_cfg["width_m"], v_max)
         self.road.vehicles.append(ego)
@@ -414,8 +426,11 @@ class CrosswalkEnv(AbstractEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: ``config`` (as highway-env), ``pedestrians`` (PedestrianSpecs or dicts, replacing the
         drawn ones) and ``ego_speed`` [m/s], for scripted scenes."""
-        self._scene_options = {k: v for k, v in (options or {}).items() if k in ("pedestrians", "ego_speed")}
-        return super().reset(seed=seed, options=options)
+        if isinstance(options, dict) and "config" in options:
+            self.configure(options["config"])  # highway-env's reset option, checked before the scene options
+            options = {k: v for k, v in options.items() if k != "config"}
+        self._scene_options = SceneOptions.parse(options, self.config)
+        return super().reset(seed=seed)
 
     def step(self, action):
         self.task.acceleration(action)  # a one-line error for an invalid action

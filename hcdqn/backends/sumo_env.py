@@ -27,8 +27,11 @@ libsumo runs one simulation per process: a second env in the same process raises
 
 from __future__ import annotations
 
+import gc
 import math
+import os
 import shutil
+import weakref
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -38,7 +41,7 @@ import numpy as np
 from hcdqn.errors import ConfigError, require_extra
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.path import RoutePath
-from hcdqn.pedestrian_model import HESITATION_TTA_S, accepts_gap, draw_pedestrians, scripted_pedestrians, time_to_arrival
+from hcdqn.pedestrian_model import HESITATION_TTA_S, SceneOptions, accepts_gap, draw_pedestrians, time_to_arrival
 from hcdqn.scenario import load_scenario, resolve_config, speed_limit_mps
 from hcdqn.task import CrossingTask
 
@@ -56,7 +59,13 @@ IGNORE_FOE_PROB = {"cautious": 0.0, "average": 0.0, "distracted": 0.5}
 HESITATION_SPEED = 0.05
 ARRIVAL_OFFSET_M = 15.0  # pedestrians walk on this far along the far sidewalk
 
-_active_env: SumoEnv | None = None  # libsumo runs one simulation per process
+_active_env: weakref.ref | None = None  # the env whose simulation libsumo runs (one per process)
+NETWORK_KEYS = {
+    "simulation_frequency": "SUMO steps at sumo.step_length_s",
+    "road.length_m": "the route's length comes from sumo.net",
+    "road.lane_width_m": "lane widths come from sumo.net",
+    "traffic.oncoming_vehicles": "use sumo.background_vehicles",
+}
 
 
 def network_file(net: str) -> Path:
@@ -70,20 +79,28 @@ def network_file(net: str) -> Path:
     return path
 
 
-def crossing_edges(net_file: Path) -> dict[str, list[str]]:
-    """Crossing edge id -> the edges it spans, from the network file."""
-    root = ET.parse(net_file).getroot()
-    return {e.get("id"): e.get("crossingEdges", "").split() for e in root.iter("edge") if e.get("function") == "crossing"}
+class NetworkFile:
+    """What the env needs from a .net.xml, read once and checked before libsumo loads it
+    (libsumo crashes the process on an empty network)."""
 
-
-def crossing_geometry(net_file: Path) -> list[tuple[float, float]]:
-    """(x of the centre, width) of each crossing lane in the network file."""
-    out = []
-    for lane in ET.parse(net_file).getroot().iter("lane"):
-        if "_c" in lane.get("id", "") and lane.get("id").startswith(":"):
-            xs = [float(p.split(",")[0]) for p in lane.get("shape").split()]
-            out.append((sum(xs) / len(xs), float(lane.get("width"))))
-    return out
+    def __init__(self, path: Path, name: str) -> None:
+        self.path = path
+        try:
+            root = ET.parse(path).getroot()
+        except (ET.ParseError, OSError) as exc:
+            raise ConfigError(f"sumo.net = {name!r}: {path} is not valid XML ({exc}); allowed: a .net.xml written by netconvert") from None
+        edges = [e for e in root.iter("edge") if e.get("id")] if root.tag == "net" else []
+        if not any(e.find("lane") is not None for e in edges):
+            raise ConfigError(f"sumo.net = {name!r}: {path} has no road network (no <edge> with lanes); allowed: a .net.xml written by netconvert")
+        self.edges = {e.get("id") for e in edges}
+        self.crossed_edges = {e.get("id"): e.get("crossingEdges", "").split() for e in edges if e.get("function") == "crossing"}
+        if not self.crossed_edges:
+            raise ConfigError(f"sumo.net = {name!r}: {path} has no pedestrian crossing; allowed: a network with crossings")
+        self.crossings = []  # (x of the centre, width) of each crossing lane
+        for lane in root.iter("lane"):
+            if "_c" in lane.get("id", "") and lane.get("id").startswith(":"):
+                xs = [float(p.split(",")[0]) for p in lane.get("shape").split()]
+                self.crossings.append((sum(xs) / len(xs), float(lane.get("width"))))
 
 
 class SumoEnv(gym.Env):
@@ -94,27 +111,25 @@ class SumoEnv(gym.Env):
     default_scenario: str | None = None
 
     def __init__(self, config: dict | None = None, scenario: str | None = None, render_mode: str | None = None) -> None:
-        global _active_env
         if render_mode is not None:
             raise ConfigError(f"render_mode = {render_mode!r} is invalid for SUMO envs; allowed: None (use sumo.gui = true)")
-        base = load_scenario(scenario or self.default_scenario, {"sumo": {"net": self.default_net}})
-        self.config = resolve_config(config, base=base)
-        self._check_config()
-        if _active_env is not None and _active_env is not self:
-            raise RuntimeError(
-                "a libsumo simulation is already running in this process (libsumo runs one per process and a second "
-                "start would silently replace it); close the other env or use subprocess workers (AsyncVectorEnv)"
-            )
+        self.base_config = load_scenario(scenario or self.default_scenario, {"sumo": {"net": self.default_net}})
+        self.config = resolve_config(config, base=self.base_config)
         sumo = self.config["sumo"]
-        self.net_file = network_file(sumo["net"])
+        self.network = NetworkFile(network_file(sumo["net"]), sumo["net"])
+        self.net_file = self.network.path
         self.net_name = self.net_file.stem.replace(".net", "")
-        self.crossed_edges = crossing_edges(self.net_file)
+        self._check_config()
+        self.crossed_edges = self.network.crossed_edges
         if self.net_name not in ROUTES and sumo["route"] != "straight":
             raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {self.net_file}; allowed: straight")
         self.route_edges = ROUTES.get(self.net_name, ROUTES["crosswalk"])
         if sumo["route"] not in self.route_edges:
             raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {self.net_name}; allowed: {', '.join(self.route_edges)}")
         self.route_edges = self.route_edges[sumo["route"]]
+        missing = [e for e in self.route_edges if e not in self.network.edges]
+        if missing:
+            raise ConfigError(f"sumo.net = {sumo['net']!r}: {self.net_file} has no edge {missing[0]}; allowed: a network with edges {', '.join(self.route_edges)}")
         self.step_length = sumo["step_length_s"]
         self.substeps = round(1.0 / (self.config["policy_frequency"] * self.step_length))
         self.task = CrossingTask(self.config)
@@ -124,6 +139,8 @@ class SumoEnv(gym.Env):
         self.native = sumo["driver"] == "native"
         self.start_m, self.ego_length = self.config["ego"]["start_m"], self.config["ego"]["length_m"]
         if sumo["gui"]:
+            if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                raise ConfigError("sumo.gui = true is invalid here: no display (DISPLAY is not set); allowed: false")
             self.sim = require_extra("traci", "sumo")
             if shutil.which("sumo-gui") is None:
                 raise ConfigError("sumo.gui = true needs sumo-gui on PATH; install it with: pip install 'hcdqn[sumo]'")
@@ -131,10 +148,9 @@ class SumoEnv(gym.Env):
             import libsumo
 
             self.sim = libsumo
-        self._started = False
+        self._started = False  # SUMO starts at the first reset, so making and closing an env never collides
         self.path: RoutePath | None = None
         self.last_snapshot: Snapshot | None = None
-        _active_env = self
 
     def _check_config(self) -> None:
         cfg = self.config
@@ -149,6 +165,14 @@ class SumoEnv(gym.Env):
             raise ConfigError(
                 f"pedestrians.jaywalker_fraction = {cfg['pedestrians']['jaywalker_fraction']:g} is invalid for SUMO; allowed: 0"
             )
+        for key in NETWORK_KEYS:  # SUMO takes these from the network, or has no such thing
+            section, _, name = key.rpartition(".")
+            value = cfg[section][name] if section else cfg[name]
+            fixed = self.base_config[section][name] if section else self.base_config[name]
+            if value != fixed:
+                raise ConfigError(
+                    f"{key} = {value!r} is invalid for SUMO envs; allowed: {fixed!r} ({NETWORK_KEYS[key]})"
+                )
 
     # -- simulation set-up ---------------------------------------------------
     def _sumo_args(self, seed: int) -> list[str]:
@@ -166,8 +190,25 @@ class SumoEnv(gym.Env):
             "--pedestrian.model", "striping",
         ]  # fmt: skip
 
+    def _claim_simulation(self) -> None:
+        """libsumo runs one simulation per process: the env that starts it owns it until ``close``.
+        Held by a weak reference, so an env that is deleted without ``close`` frees it."""
+        global _active_env
+        owner = _active_env() if _active_env is not None else None
+        if owner is not None and owner is not self:
+            gc.collect()  # an env dropped without close() may only wait for the collector
+            owner = _active_env() if _active_env is not None else None
+        if owner is not None and owner is not self:
+            raise RuntimeError(
+                "a libsumo simulation is already running in this process (libsumo runs one per process and a second "
+                "start would silently replace it); close the other env or use subprocess workers (AsyncVectorEnv)"
+            )
+        _active_env = weakref.ref(self)
+
     def _start(self, seed: int) -> None:
         args = self._sumo_args(seed)
+        if not self._started:
+            self._claim_simulation()
         if self._started:
             self.sim.load(args)
         elif self.config["sumo"]["gui"]:
@@ -289,14 +330,17 @@ class SumoEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: ``pedestrians`` (PedestrianSpecs or dicts) and ``ego_speed`` [m/s], as on ``crosswalk-v0``."""
         super().reset(seed=seed)
-        options = options or {}
+        options = SceneOptions.parse(options, self.config)
+        if options.pedestrians and any(p.jaywalker for p in options.pedestrians):
+            raise ConfigError("options.pedestrians jaywalker = true is invalid for SUMO; allowed: false (crossings only)")
         # the same draws, in the same order, as crosswalk-v0: pedestrians, then the ego's speed
         specs = draw_pedestrians(self.np_random, self.config)
-        if "pedestrians" in options:
-            specs = scripted_pedestrians(options["pedestrians"])
+        if options.pedestrians is not None:
+            specs = options.pedestrians
         ego_cfg = self.config["ego"]
         speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
-        speed = float(options.get("ego_speed", speed))
+        if options.ego_speed is not None:
+            speed = options.ego_speed
         self._aux_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
         self._start(int(self._aux_rng.integers(0, 2**31 - 1)))
         if self.path is None:  # the network's geometry is the same after every load
@@ -420,16 +464,19 @@ class SumoEnv(gym.Env):
             bystander_collisions=len(self.bystander_hits),
         )
 
+    def render(self):
+        raise ConfigError("render() is not available on SUMO envs; allowed: sumo.gui = true, which shows the run in sumo-gui")
+
     def close(self) -> None:
         global _active_env
-        if self._started:
+        if getattr(self, "_started", False):
             try:
                 self.sim.close()
             except Exception:  # already closed by SUMO at the end of a run
                 pass
             self._started = False
-        if _active_env is self:
-            _active_env = None
+            if _active_env is not None and _active_env() is self:
+                _active_env = None
 
     def __del__(self) -> None:
         try:
@@ -454,7 +501,7 @@ class SumoCrosswalkEnv(SumoEnv):
         super()._check_config()
         if self.config["sumo"]["net"] != "crosswalk":
             return
-        (centre, width), = crossing_geometry(network_file("crosswalk"))
+        (centre, width), = self.network.crossings
         cw = self.config["crosswalk"]
         for key, net_value in (("position_m", centre), ("width_m", width)):
             if abs(cw[key] - net_value) > 0.05:
@@ -469,3 +516,13 @@ class SumoIntersectionEnv(SumoEnv):
 
     default_net = "intersection"
     default_scenario = "intersection"
+
+    def _check_config(self) -> None:
+        super()._check_config()
+        for key in ("position_m", "width_m"):
+            value, fixed = self.config["crosswalk"][key], self.base_config["crosswalk"][key]
+            if value != fixed:
+                raise ConfigError(
+                    f"crosswalk.{key} = {value:g} is invalid for sumo-intersection-v0; allowed: {fixed:g} (the crossings "
+                    "come from sumo.net)"
+                )

@@ -1,5 +1,4 @@
 import importlib.util
-import re
 import shutil
 import subprocess
 import sys
@@ -14,11 +13,6 @@ def _netconvert_available() -> bool:
     return shutil.which("netconvert") is not None or importlib.util.find_spec("sumo") is not None
 
 
-def _body(text: str) -> str:
-    """The network without its generated header comment (dates, paths)."""
-    return re.sub(r"<!--.*?-->", "", text, flags=re.S).strip()
-
-
 @pytest.mark.skipif(not _netconvert_available(), reason="netconvert needs the sumo extra: pip install 'hcdqn[sumo]'")
 @pytest.mark.parametrize("name", ["crosswalk", "intersection"])
 def test_committed_networks_match_their_sources(name, tmp_path):
@@ -28,7 +22,8 @@ def test_committed_networks_match_their_sources(name, tmp_path):
     shutil.copy(NETS / "build.py", tmp_path / "build.py")
     subprocess.run([sys.executable, str(tmp_path / "build.py"), name], check=True, capture_output=True, timeout=120)
     rebuilt = (folder / f"{name}.net.xml").read_text()
-    assert _body(rebuilt) == _body((NETS / name / f"{name}.net.xml").read_text())
+    assert rebuilt == (NETS / name / f"{name}.net.xml").read_text()  # byte for byte: no date, no path of this checkout
+    assert str(tmp_path) not in rebuilt and "generated on" not in rebuilt
 
 
 def test_networks_have_zebra_crossings_and_walking_areas():

@@ -22,6 +22,7 @@ import pandas as pd  # noqa: E402
 from hcdqn.errors import ConfigError  # noqa: E402
 from hcdqn.interface import CROSSING, EgoState, ObservationBuilder, PedestrianState, Snapshot  # noqa: E402
 from hcdqn.risk import RiskParams, collision_risk  # noqa: E402
+from hcdqn.results import ensure_writable  # noqa: E402
 from hcdqn.scenario import resolve_config  # noqa: E402
 
 
@@ -221,8 +222,7 @@ def plot_results(out: Path) -> list[Path]:
     out = Path(out)
     if not out.is_dir():
         raise ConfigError(f"results folder {out}: not found")
-    plots = out / "plots"
-    plots.mkdir(exist_ok=True)
+    plots = ensure_writable(out / "plots", "plot folder")
     paths = [plot_risk(plots)]
     training = _read(out / "training.csv")
     if training is not None and len(training):

@@ -1,0 +1,199 @@
+"""The bad-input table: every input that once got a traceback, a hang, a crash, exit 0 or silent
+acceptance. ``tests/test_bad_input.py`` runs it in-process; ``benchmarks/adversarial.py`` runs it,
+and more, in fresh processes.
+
+A case is (id, kind, payload, expected message fragment):
+  cli     payload: (args, files); files maps a name in the case's folder to its text (or bytes),
+          ``{d}`` in args and texts is that folder, ``{run}`` the trained results folder
+  make    payload: (env_id, gym.make keyword arguments)
+  reset   payload: (env_id, options)
+"""
+
+from __future__ import annotations
+
+SPEC = 'envs = ["crosswalk-v0"]\nagents = ["yield"]\nsvo = [45]\neval_episodes = 1\n'
+BAD_NET = {"empty.net.xml": "<net></net>\n", "broken.net.xml": "<net><edge id='a'>\n", "plain.xml": "<routes/>\n"}
+
+
+def spec_case(cid: str, text: str, expected: str, files: dict | None = None):
+    return (cid, "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--no-progress", "--no-plots"],
+                         {"spec.toml": text, **(files or {})}), expected)  # fmt: skip
+
+
+def scenario_case(cid: str, text, expected: str, env: str = "crosswalk-v0"):
+    args = ["compare", "--env", env, "--agents", "yield", "--episodes", "1", "--scenario", "{d}/s.toml", "--out", "{d}/out"]
+    return (cid, "cli", (args, {"s.toml": text}), expected)
+
+
+def compare_case(cid: str, flags: list[str], expected: str):
+    return (cid, "cli", (["compare", "--episodes", "1", "--no-progress", "--no-plots", *flags], {}), expected)
+
+
+def evaluate_case(cid: str, cell: str, flags: list[str], expected: str):
+    return (cid, "cli", (["evaluate", "{run}/cells/" + cell, "--env", "crosswalk-v0", "--out", "{d}/ev", *flags], {}), expected)
+
+
+DQN_CELL = "crosswalk-v0__dqn__svo45__seed0"
+Q_CELL = "crosswalk-v0__qlearning__svo45__seed0"
+
+CASES = [
+    # -- CLI flags
+    compare_case("svo-out-of-range", ["--svo", "200", "--out", "{d}/o"], "svo = 200.0 is invalid; allowed: degrees in [-90, 90]"),
+    compare_case("svo-unknown-preset", ["--svo", "friendly", "--out", "{d}/o"], "svo = 'friendly' is invalid"),
+    compare_case("svo-empty", ["--svo", "", "--out", "{d}/o"], "svo = [] is invalid; allowed: a non-empty list"),
+    compare_case("svo-repeated", ["--svo", "egoistic,0", "--out", "{d}/o"], "svo = [0.0, 0.0] is invalid; allowed: distinct values"),
+    compare_case("svo-nan", ["--svo", "nan", "--out", "{d}/o"], "svo = nan is invalid"),
+    compare_case("agents-unknown", ["--agents", "ppo", "--out", "{d}/o"], "agent = 'ppo' is invalid; allowed: one of dqn"),
+    compare_case("agents-empty", ["--agents", "", "--out", "{d}/o"], "agents = [] is invalid; allowed: a non-empty list"),
+    compare_case("agents-repeated", ["--agents", "constant,constant", "--out", "{d}/o"], "agents = ['constant', 'constant'] is invalid; allowed: distinct"),
+    compare_case("seeds-repeated", ["--seeds", "0,0", "--out", "{d}/o"], "seeds = [0, 0] is invalid; allowed: distinct values"),
+    compare_case("seeds-not-integers", ["--seeds", "a,b", "--out", "{d}/o"], "--seeds = 'a,b' is invalid; allowed: comma-separated integers"),
+    compare_case("seed-too-large", ["--seeds", str(2**40), "--out", "{d}/o"], "seeds = [1099511627776] is invalid; allowed: a non-empty list of integers in [0, 4294967295]"),
+    compare_case("seed-negative", ["--seeds=-3", "--out", "{d}/o"], "seeds = [-3] is invalid"),
+    compare_case("env-unknown", ["--env", "crosswalk-v1", "--out", "{d}/o"], "env = 'crosswalk-v1' is invalid; allowed: one of crosswalk-v0"),
+    compare_case("env-and-backend", ["--env", "crosswalk-v0", "--backend", "sumo", "--out", "{d}/o"], "--env and --backend are exclusive"),
+    compare_case("episodes-zero", ["--episodes", "0", "--out", "{d}/o"], "eval_episodes = 0 is invalid; allowed: an integer >= 1"),
+    compare_case("steps-negative", ["--steps=-5", "--out", "{d}/o"], "train_steps = -5 is invalid; allowed: an integer >= 0"),
+    compare_case("workers-zero", ["--workers", "0", "--out", "{d}/o"], "--workers = 0 is invalid; allowed: an integer >= 1"),
+    compare_case("retries-negative", ["--retries=-1", "--out", "{d}/o"], "--retries = -1 is invalid; allowed: an integer >= 0"),
+    compare_case("engine-unknown", ["--engine", "spark", "--out", "{d}/o"], "--engine = 'spark' is invalid; allowed: one of local, ray"),
+    compare_case("out-empty", ["--agents", "yield", "--out", ""], "--out = '' is invalid; allowed: a folder path"),
+    compare_case("out-under-a-file", ["--agents", "yield", "--out", "{d}/empty.net.xml/sub"], "--out {d}/empty.net.xml/sub: not writable"),
+    compare_case("native-on-highway", ["--agents", "native", "--out", "{d}/o"], "agent = 'native' is invalid on crosswalk-v0"),
+    compare_case("ray-address-garbage", ["--agents", "yield", "--engine", "ray", "--ray-address", "not an address", "--out", "{d}/o"],
+                 "--ray-address = 'not an address' is invalid; allowed: auto"),  # fmt: skip
+    compare_case("ray-address-unreachable", ["--agents", "yield", "--engine", "ray", "--ray-address", "127.0.0.1:1", "--out", "{d}/o"],
+                 "--ray-address = '127.0.0.1:1': cannot connect"),  # fmt: skip
+    compare_case("ray-address-auto-no-cluster", ["--agents", "yield", "--engine", "ray", "--ray-address", "auto", "--out", "{d}/o"],
+                 "--ray-address = 'auto': no Ray cluster there"),  # fmt: skip
+    compare_case("scenario-missing", ["--scenario", "nowhere.toml", "--out", "{d}/o"], "scenario 'nowhere.toml' not found"),
+    ("train-several-cells", "cli", (["train", "--svo", "0,45", "--out", "{d}/o"], {}), "train runs one agent"),
+    ("run-missing-spec", "cli", (["run", "{d}/missing.toml", "--out", "{d}/o"], {}), "experiment spec {d}/missing.toml: file not found"),
+    ("plot-missing-folder", "cli", (["plot", "{d}/nowhere"], {}), "results folder {d}/nowhere: not found"),
+    ("plot-unwritable", "cli", (["plot", "{d}"], {"plots": "a file where the plot folder goes"}), "plot folder {d}/plots: not writable"),
+    # -- scenario TOMLs
+    scenario_case("scenario-invalid-toml", "[pedestrians\ncount = 1\n", "scenario file {d}/s.toml: not valid TOML"),
+    scenario_case("scenario-datetime", "duration_s = 1979-05-27T07:32:00\n", "duration_s = 1979-05-27T07:32:00 is invalid; allowed: numbers"),
+    scenario_case("scenario-date-in-table", "[ego]\nstart_m = 1979-05-27\n", "ego.start_m = 1979-05-27 is invalid"),
+    scenario_case("scenario-not-utf8", b"duration_s = 10\n\xff\xfe\n", "scenario file {d}/s.toml: not UTF-8 text"),
+    scenario_case("scenario-unknown-key", "[crosswalk]\nwidht_m = 3\n", "unknown key 'crosswalk.widht_m'"),
+    scenario_case("scenario-count-reversed", "[pedestrians]\ncount = [3, 1]\n", "pedestrians.count = [3, 1] is invalid"),
+    scenario_case("scenario-svo-string", '[svo]\nangle_deg = "selfish"\n', "svo.angle_deg = 'selfish' is invalid"),
+    scenario_case("scenario-svo-nan", "[svo]\nangle_deg = nan\n", "svo.angle_deg = nan is invalid"),
+    scenario_case("scenario-svo-set", "[svo]\nangle_deg = 30\n", "scenario svo.angle_deg = 30 is invalid in an experiment"),
+    scenario_case("scenario-name-not-string", "name = 5\n", "scenario file {d}/s.toml: name is invalid; allowed: a string"),
+    scenario_case("sumo-road-length", "[road]\nlength_m = 300\n", "road.length_m = 300.0 is invalid for SUMO envs", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-lane-width", "[road]\nlane_width_m = 3.0\n", "road.lane_width_m = 3.0 is invalid for SUMO envs", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-oncoming", "[traffic]\noncoming_vehicles = 2\n", "traffic.oncoming_vehicles = 2 is invalid for SUMO envs", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-sim-frequency", "simulation_frequency = 10\n", "simulation_frequency = 10 is invalid for SUMO envs", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-crosswalk-moved", "[crosswalk]\nposition_m = 100\n", "crosswalk.position_m = 100 is invalid for sumo-crosswalk-v0", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-jaywalkers", "[pedestrians]\njaywalker_fraction = 0.5\n", "pedestrians.jaywalker_fraction = 0.5 is invalid for SUMO", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-gui-no-display", "[sumo]\ngui = true\n", "sumo.gui = true is invalid here: no display", env="sumo-crosswalk-v0"),
+    scenario_case("sumo-empty-net", '[sumo]\nnet = "{d}/empty.net.xml"\n', "has no road network", env="sumo-crosswalk-v0"),
+    # -- spec files
+    spec_case("spec-agents-string", 'envs = ["crosswalk-v0"]\nagents = "constant"\n', "agents = 'constant' is invalid; allowed: a list of strings"),
+    spec_case("spec-svo-number", 'envs = ["crosswalk-v0"]\nsvo = 45\n', "svo = 45 is invalid; allowed: a list of angles"),
+    spec_case("spec-cells-numbers", 'envs = ["crosswalk-v0"]\ncells = [1]\n', "cells = [1] is invalid; allowed: a list of tables"),
+    spec_case("spec-cells-string", 'envs = ["crosswalk-v0"]\ncells = "x"\n', "cells = 'x' is invalid; allowed: a list of tables"),
+    spec_case("spec-cells-repeated", 'envs = ["crosswalk-v0"]\ncells = [{agent = "yield", svo = 0}, {agent = "yield", svo = "egoistic"}]\n',
+              "cells = ['yield@0', 'yield@0'] is invalid; allowed: distinct values"),  # fmt: skip
+    spec_case("spec-cells-svo", 'envs = ["crosswalk-v0"]\ncells = [{agent = "yield", svo = 100}]\n', "cells[0].svo = 100 is invalid"),
+    spec_case("spec-dqn-number", 'envs = ["crosswalk-v0"]\ndqn = 5\n', "dqn = 5 is invalid; allowed: a table"),
+    spec_case("spec-envs-string", 'envs = "crosswalk-v0"\n', "envs = 'crosswalk-v0' is invalid; allowed: a list of strings"),
+    spec_case("spec-envs-empty", "envs = []\n", "envs = [] is invalid"),
+    spec_case("spec-seeds-floats", SPEC + "seeds = [0.5]\n", "seeds = [0.5] is invalid; allowed: a list of integers"),
+    spec_case("spec-train-steps-string", SPEC + 'train_steps = "many"\n', "train_steps = 'many' is invalid; allowed: an integer"),
+    spec_case("spec-variants-numbers", SPEC + "variants = [1]\n", "variants = [1] is invalid; allowed: a list of tables"),
+    spec_case("spec-variant-slash", SPEC + 'variants = [{name = "a/b"}]\n', "variants.name = 'a/b' is invalid"),
+    spec_case("spec-variant-dotdot", SPEC + 'variants = [{name = ".."}]\n', "variants.name = '..' is invalid"),
+    spec_case("spec-variant-repeated", SPEC + 'variants = [{name = "a"}, {name = "a"}]\n', "variants.name = ['a', 'a'] is invalid"),
+    spec_case("spec-variant-dqn-number", SPEC + 'variants = [{name = "a", dqn = 3}]\n', "variants.dqn = 3 is invalid; allowed: a table"),
+    spec_case("spec-unknown-key", 'envs = ["crosswalk-v0"]\nagent = ["dqn"]\n', "unknown key 'agent' in spec.toml"),
+    spec_case("spec-invalid-toml", "envs = [\n", "experiment spec {d}/spec.toml: not valid TOML"),
+    spec_case("spec-not-utf8", b'envs = ["crosswalk-v0"]\n# \xff\n', "experiment spec {d}/spec.toml: not UTF-8 text"),
+    spec_case("spec-datetime", SPEC + "description = 2024-01-01\n", "description = 2024-01-01 is invalid; allowed: numbers"),
+    spec_case("spec-dqn-unknown", SPEC + "[dqn]\nlearnin_rate = 0.1\n", "unknown key 'dqn.learnin_rate'"),
+    spec_case("spec-dqn-hidden-int", SPEC + "[dqn]\nhidden_sizes = 64\n", "dqn.hidden_sizes = 64 is invalid; allowed: a non-empty list of integers"),
+    spec_case("spec-dqn-beta1", SPEC + "[dqn]\nadam_beta1 = 5\n", "dqn.adam_beta1 = 5 is invalid; allowed: a number in [0, 0.999999]"),
+    spec_case("spec-dqn-grad-nan", SPEC + "[dqn]\nmax_grad_norm = nan\n", "dqn.max_grad_norm = nan is invalid"),
+    spec_case("spec-dqn-interval-negative", SPEC + "[dqn]\ntarget_update_interval = -5\n", "dqn.target_update_interval = -5 is invalid"),
+    spec_case("spec-dqn-learning-starts", SPEC + "[dqn]\nlearning_starts = -1\n", "dqn.learning_starts = -1 is invalid"),
+    spec_case("spec-dqn-threads", SPEC + "[dqn]\ntorch_threads = 0\n", "dqn.torch_threads = 0 is invalid"),
+    spec_case("spec-dqn-batch-over-buffer", SPEC + "[dqn]\nbatch_size = 256\nbuffer_size = 100\n", "dqn.batch_size = 256 is invalid; allowed: at most dqn.buffer_size (100)"),
+    spec_case("spec-dqn-device", SPEC + '[dqn]\ndevice = "tpu"\n', "dqn.device = 'tpu' is invalid; allowed: one of 'cpu', 'cuda', 'auto'"),
+    spec_case("spec-qlearning-gamma", SPEC + "[qlearning]\ngamma = 2\n", "qlearning.gamma = 2 is invalid; allowed: a number in [0, 1]"),
+    spec_case("spec-qlearning-bins", SPEC + "[qlearning]\nspeed_bins = 0\n", "qlearning.speed_bins = 0 is invalid"),
+    spec_case("spec-qlearning-unknown", SPEC + "[qlearning]\nalpha = 0.1\n", "unknown key 'qlearning.alpha'"),
+    spec_case("spec-sumo-net-missing", 'envs = ["sumo-crosswalk-v0"]\n[scenario.sumo]\nnet = "moon"\n', "sumo.net = 'moon'"),
+    spec_case("spec-sumo-net-broken", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scenario.sumo]\nnet = "{d}/broken.net.xml"\n',
+              "is not valid XML", BAD_NET),  # fmt: skip
+    spec_case("spec-sumo-net-not-a-net", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scenario.sumo]\nnet = "{d}/plain.xml"\n',
+              "has no road network", BAD_NET),  # fmt: skip
+    # -- saved runs, checkpoints and cell folders (``{run}`` holds dqn, qlearning and yield cells)
+    evaluate_case("evaluate-episodes-zero", DQN_CELL, ["--episodes", "0"], "--episodes = 0 is invalid; allowed: an integer >= 1"),
+    evaluate_case("evaluate-episodes-negative", DQN_CELL, ["--episodes=-1"], "--episodes = -1 is invalid"),
+    evaluate_case("evaluate-out-empty", DQN_CELL, ["--out", ""], "--out = '' is invalid"),
+    ("evaluate-no-run", "cli", (["evaluate", "{d}/no/run", "--env", "crosswalk-v0", "--out", "{d}/ev"], {}), "run {d}/no/run: no run.json"),
+    ("evaluate-unknown-env", "cli", (["evaluate", "{run}/cells/" + DQN_CELL, "--env", "mars-v0", "--out", "{d}/ev"], {}), "--env = 'mars-v0' is invalid"),
+    ("evaluate-native-on-highway", "cli", (["evaluate", "{d}/native", "--env", "crosswalk-v0", "--out", "{d}/ev"],
+     {"native/run.json": '{"run_id": "n", "cell": {"agent": "native", "env_id": "sumo-crosswalk-v0", "svo_deg": 45, "seed": 0}, "task_config": {}}'}),
+     "agent = 'native' is invalid on crosswalk-v0"),  # fmt: skip
+    ("evaluate-run-json-invalid", "cli", (["evaluate", "{d}/r", "--env", "crosswalk-v0", "--out", "{d}/ev"], {"r/run.json": "{not json"}),
+     "run {d}/r: run.json is damaged"),  # fmt: skip
+    ("evaluate-run-json-unknown-agent", "cli", (["evaluate", "{d}/r", "--env", "crosswalk-v0", "--out", "{d}/ev"],
+     {"r/run.json": '{"run_id": "r", "cell": {"agent": "ppo", "env_id": "crosswalk-v0", "svo_deg": 0, "seed": 0}, "task_config": {}}'}),
+     "agent = 'ppo' in run.json is invalid"),  # fmt: skip
+    ("evaluate-run-json-missing-keys", "cli", (["evaluate", "{d}/r", "--env", "crosswalk-v0", "--out", "{d}/ev"], {"r/run.json": '{"cell": {}}'}),
+     "run.json is damaged (KeyError"),  # fmt: skip
+    ("evaluate-missing-qtable", "cell", (Q_CELL, "delete", "qtable.npz"), "no qtable.npz"),
+    ("evaluate-corrupt-qtable", "cell", (Q_CELL, "garble", "qtable.npz"), "qtable.npz is damaged"),
+    ("evaluate-corrupt-checkpoint", "cell", (DQN_CELL, "garble", "agent.pt", "agent_best.pt"), "corrupt or unreadable"),
+    ("evaluate-checkpoint-missing-keys", "cell", (DQN_CELL, "drop_keys", "agent.pt", "agent_best.pt"), "damaged, no q, target"),
+    ("resume-completed-is-a-folder", "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--resume", "--no-plots"],
+     {"spec.toml": SPEC, "out/completed.txt/x": ""}), "completed.txt: is a folder"),  # fmt: skip
+    ("resume-foreign-episodes", "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--resume", "--no-plots"],
+     {"spec.toml": SPEC, "out/episodes.csv": "a,b\n1,2\n"}), "episodes.csv: not an hcdqn results file"),  # fmt: skip
+    ("resume-other-columns", "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--resume", "--no-plots"],
+     {"spec.toml": SPEC, "out/episodes.csv": "run_id,b\nx,2\n"}), "episodes.csv: its header is not hcdqn's"),  # fmt: skip
+    ("resume-not-utf8", "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--resume", "--no-plots"],
+     {"spec.toml": SPEC, "out/completed.txt": b"\xff\xfe"}), "completed.txt: not UTF-8 text"),  # fmt: skip
+    ("resume-other-experiment", "cli", (["run", "{d}/spec.toml", "--out", "{run}", "--resume", "--no-plots", "--episodes", "7"],
+     {"spec.toml": SPEC}), "--resume: the experiment differs from the one recorded"),  # fmt: skip
+    # -- gym.make configs
+    ("make-render-mode", "make", ("crosswalk-v0", {"render_mode": "bogus"}), "render_mode = 'bogus' is invalid; allowed: one of None"),
+    ("make-sumo-render-mode", "make", ("sumo-crosswalk-v0", {"render_mode": "rgb_array"}), "render_mode = 'rgb_array' is invalid for SUMO"),
+    ("make-unknown-key", "make", ("crosswalk-v0", {"config": {"crosswalk": {"widht_m": 3}}}), "unknown key 'crosswalk.widht_m'"),
+    ("make-section-not-table", "make", ("crosswalk-v0", {"config": {"ego": 5}}), "ego: expected a table/dict"),
+    ("make-svo-string", "make", ("crosswalk-v0", {"config": {"svo": {"angle_deg": "selfish"}}}), "svo.angle_deg = 'selfish' is invalid"),
+    ("make-svo-nan", "make", ("sumo-crosswalk-v0", {"config": {"svo": {"angle_deg": float("nan")}}}), "svo.angle_deg = nan is invalid"),
+    ("make-sumo-keys-on-highway", "make", ("crosswalk-v0", {"config": {"sumo": {"route": "left"}}}), "sumo.route = 'left' is invalid for crosswalk-v0"),
+    ("make-sumo-road-length", "make", ("sumo-crosswalk-v0", {"config": {"road": {"length_m": 300}}}), "road.length_m = 300.0 is invalid for SUMO"),
+    ("make-intersection-crosswalk", "make", ("sumo-intersection-v0", {"config": {"crosswalk": {"position_m": 120}}}),
+     "crosswalk.position_m = 120 is invalid for sumo-intersection-v0"),  # fmt: skip
+    ("make-sumo-route", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"route": "left"}}}), "sumo.route = 'left' is invalid"),
+    ("make-sumo-step", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"step_length_s": 0.03}}}), "sumo.step_length_s = 0.03 is invalid"),
+    ("make-sumo-gui", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"gui": True}}}), "sumo.gui = true is invalid here: no display"),
+    ("make-sumo-empty-net", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"net": "{d}/empty.net.xml"}}}), "has no road network"),
+    ("make-sumo-broken-net", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"net": "{d}/broken.net.xml"}}}), "is not valid XML"),
+    ("make-sumo-missing-net", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"net": "/nowhere/x.net.xml"}}}), "network file /nowhere/x.net.xml not found"),
+    # -- reset options (both backends)
+    *[
+        (f"reset-{name}-{env}", "reset", (env, options), expected)
+        for env in ("crosswalk-v0", "sumo-crosswalk-v0")
+        for name, options, expected in [
+            ("ego-speed-nan", {"ego_speed": float("nan")}, "options.ego_speed = nan is invalid; allowed: a number in [0, 13.8889]"),
+            ("ego-speed-negative", {"ego_speed": -5}, "options.ego_speed = -5 is invalid"),
+            ("ego-speed-string", {"ego_speed": "fast"}, "options.ego_speed = 'fast' is invalid"),
+            ("ego-speed-over-limit", {"ego_speed": 30.0}, "options.ego_speed = 30.0 is invalid"),
+            ("ped-speed-zero", {"pedestrians": [{"speed_mps": 0}]}, "options.pedestrians[0].speed_mps = 0 is invalid; allowed: a number in [0.1, 5]"),
+            ("ped-side-zero", {"pedestrians": [{"side": 0}]}, "options.pedestrians[0].side = 0 is invalid; allowed: 1 or -1"),
+            ("ped-kind", {"pedestrians": [{"kind": "zombie"}]}, "options.pedestrians[0].kind = 'zombie' is invalid"),
+            ("ped-unknown-field", {"pedestrians": [{"speed": 1.3}]}, "unknown key 'options.pedestrians[0].speed'"),
+            ("ped-not-a-table", {"pedestrians": [5]}, "options.pedestrians[0] = 5 is invalid; allowed: a table of id"),
+            ("peds-not-a-list", {"pedestrians": "x"}, "options.pedestrians = 'x' is invalid; allowed: a list"),
+            ("ped-ids-repeated", {"pedestrians": [{"id": "a"}, {"id": "a"}]}, "are invalid; allowed: distinct ids"),
+            ("options-list", [1, 2], "options = [1, 2] is invalid; allowed: a dict"),
+            ("options-unknown", {"seed": 3}, "unknown key 'options.seed'"),
+        ]
+    ],
+]

@@ -36,21 +36,20 @@ def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = Fals
     return run_cell(cell, spec, Path(out), resume=resume)
 
 
-def exit_with_parent() -> None:
+def exit_with_parent(parent: int) -> None:
     """Linux: the kernel sends SIGTERM to this worker when its parent dies, so that no orphan
     keeps writing into cells/."""
-    parent = os.getppid()
     try:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):  # not Linux: best effort
         return
-    if os.getppid() != parent:  # the parent died before prctl
+    if os.getppid() != parent:  # the parent died before prctl (while this worker imported)
         os._exit(1)
 
 
-def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn) -> None:
+def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn, parent: int) -> None:
     """A local worker process: runs one cell and sends back ("ok", result) or ("error", message)."""
-    exit_with_parent()
+    exit_with_parent(parent)
     try:
         conn.send(("ok", _cell_worker(cell, spec, out, resume)))
     except BaseException as exc:  # reported to the parent, which records or retries it
@@ -123,7 +122,7 @@ def _run_processes(runner: ExperimentRunner, retries: int, workers: int, bar) ->
                 cell, attempt = queue.pop(0)
                 receiver, sender = context.Pipe(duplex=False)
                 resume = runner.resume or attempt > 0
-                process = context.Process(target=_process_main, args=(cell, runner.spec, str(runner.out), resume, sender))
+                process = context.Process(target=_process_main, args=(cell, runner.spec, str(runner.out), resume, sender, os.getpid()))
                 process.start()
                 sender.close()
                 running[process] = (cell, attempt, receiver)

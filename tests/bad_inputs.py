@@ -176,6 +176,20 @@ CASES = [
     ("make-sumo-empty-net", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"net": "{d}/empty.net.xml"}}}), "has no road network"),
     ("make-sumo-broken-net", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"net": "{d}/broken.net.xml"}}}), "is not valid XML"),
     ("make-sumo-missing-net", "make", ("sumo-crosswalk-v0", {"config": {"sumo": {"net": "/nowhere/x.net.xml"}}}), "network file /nowhere/x.net.xml not found"),
+    *[
+        (f"make-{key}-{env}", "make", (env, {"config": config}), expected)
+        for env in ("crosswalk-v0", "sumo-crosswalk-v0")
+        for key, config, expected in [
+            ("ego-length-string", {"ego": {"length_m": "long"}}, "ego.length_m = 'long' is invalid; allowed: a number"),
+            ("speed-limit-negative", {"road": {"speed_limit_kmh": -30}}, "road.speed_limit_kmh = -30 is invalid; allowed: a number in [5, 130]"),
+            ("initial-speed-negative", {"ego": {"initial_speed_mps": [-2, 5]}}, "ego.initial_speed_mps = [-2, 5] is invalid"),
+            ("crosswalk-off-road", {"crosswalk": {"position_m": 250}}, "crosswalk.position_m = 250 is invalid; allowed: within the road"),
+            ("observed-zero", {"observation": {"pedestrians": 0}}, "observation.pedestrians = 0 is invalid"),
+            ("svo-below-range", {"svo": {"angle_deg": -91}}, "svo.angle_deg = -91 is invalid"),
+            ("no-actions", {"action": {"accelerations_mps2": []}}, "action.accelerations_mps2 = [] is invalid"),
+            ("config-not-a-dict", [1, 2], "config: expected a table/dict, got list"),
+        ]
+    ],
     # -- reset options (both backends)
     *[
         (f"reset-{name}-{env}", "reset", (env, options), expected)

@@ -28,68 +28,6 @@ def cli_error(args, capsys) -> str:
     return err
 
 
-BAD_CLI = [
-    (["compare", "--svo", "200"], "svo = 200.0 is invalid; allowed: degrees in [-90, 90]"),
-    (["compare", "--svo", "friendly"], "svo = 'friendly' is invalid"),
-    (["compare", "--agents", "ppo"], "agent = 'ppo' is invalid; allowed: one of dqn, qlearning"),
-    (["compare", "--env", "crosswalk-v1"], "env = 'crosswalk-v1' is invalid; allowed: one of crosswalk-v0"),
-    (["compare", "--seeds", "a,b"], "--seeds = 'a,b' is invalid; allowed: comma-separated integers"),
-    (["compare", "--episodes", "0"], "eval_episodes = 0 is invalid; allowed: an integer >= 1"),
-    (["compare", "--workers", "0"], "--workers = 0 is invalid; allowed: an integer >= 1"),
-    (["compare", "--engine", "spark"], "--engine = 'spark' is invalid; allowed: one of local, ray"),
-    (["compare", "--scenario", "nowhere.toml"], "scenario 'nowhere.toml' not found"),
-    (["compare", "--env", "crosswalk-v0", "--backend", "sumo"], "--env and --backend are exclusive"),
-    (["run", "missing_spec.toml"], "experiment spec missing_spec.toml: file not found"),
-    (["evaluate", "no/such/run", "--env", "crosswalk-v0"], "run no/such/run: no run.json"),
-    (["evaluate", "x", "--env", "mars-v0"], "--env = 'mars-v0' is invalid"),
-    (["plot", "no/such/results"], "results folder no/such/results: not found"),
-]
-
-
-@pytest.mark.parametrize("args,message", BAD_CLI)
-def test_cli_bad_input_table(args, message, tmp_path, capsys):
-    if args[0] in ("compare", "run", "evaluate"):
-        args = [*args, "--out", str(tmp_path / "out")]
-    assert message in cli_error(args, capsys)
-
-
-BAD_ENV_CONFIG = [
-    ({"crosswalk": {"widht_m": 3}}, "unknown key 'crosswalk.widht_m'"),
-    ({"ego": {"length_m": "long"}}, "ego.length_m = 'long' is invalid; allowed: a number"),
-    ({"road": {"speed_limit_kmh": -30}}, "road.speed_limit_kmh = -30 is invalid; allowed: a number in [5, 130]"),
-    ({"ego": {"initial_speed_mps": [-2, 5]}}, "ego.initial_speed_mps = [-2, 5] is invalid"),
-    ({"crosswalk": {"position_m": 250}}, "crosswalk.position_m = 250 is invalid; allowed: within the road"),
-    ({"observation": {"pedestrians": 0}}, "observation.pedestrians = 0 is invalid"),
-    ({"svo": {"angle_deg": -91}}, "svo.angle_deg = -91 is invalid"),
-    ({"action": {"accelerations_mps2": []}}, "action.accelerations_mps2 = [] is invalid"),
-]
-
-
-@pytest.mark.parametrize("env_id", ["crosswalk-v0", "sumo-crosswalk-v0"])
-@pytest.mark.parametrize("config,message", BAD_ENV_CONFIG)
-def test_gym_make_bad_config_table(env_id, config, message):
-    with pytest.raises(ConfigError) as err:
-        gym.make(env_id, config=config)
-    assert message in str(err.value) and "\n" not in str(err.value)
-
-
-def test_bad_scenario_and_spec_files(tmp_path, capsys):
-    scenario = tmp_path / "s.toml"
-    scenario.write_text("[pedestrians]\ncount = [3, 1]\n")
-    err = cli_error(["compare", "--scenario", str(scenario), "--out", str(tmp_path / "o")], capsys)
-    assert "pedestrians.count = [3, 1] is invalid" in err
-    spec = tmp_path / "spec.toml"
-    spec.write_text('envs = ["crosswalk-v0"]\n[dqn]\nlearnin_rate = 0.1\n')
-    assert "unknown key 'dqn.learnin_rate'" in cli_error(["run", str(spec), "--out", str(tmp_path / "o")], capsys)
-    spec.write_text('envs = ["sumo-crosswalk-v0"]\n[scenario.sumo]\nnet = "moon"\n')
-    assert "sumo.net = 'moon'" in cli_error(["run", str(spec), "--out", str(tmp_path / "o")], capsys)
-
-
-def test_missing_network_file():
-    with pytest.raises(ConfigError, match=r"sumo.net = '/nowhere/x.net.xml': network file .* not found"):
-        gym.make("sumo-crosswalk-v0", config={"sumo": {"net": "/nowhere/x.net.xml"}})
-
-
 def _trained_run(tmp_path) -> Path:
     out = tmp_path / "trained"
     assert main(["train", "--steps", "200", "--episodes", "1", "--out", str(out), "--no-progress", "--no-plots"]) == 0
@@ -109,12 +47,6 @@ def test_corrupt_and_mismatched_checkpoints(tmp_path, capsys):
     (run / "agent.pt").write_bytes(b"\x00garbage")
     (run / "agent_best.pt").write_bytes(b"\x00garbage")
     assert "corrupt or unreadable" in cli_error(small, capsys)
-
-
-def test_unwritable_output_folder(tmp_path, capsys):
-    blocker = tmp_path / "file"
-    blocker.write_text("not a folder")
-    assert "--out " in cli_error(["compare", "--agents", "yield", "--out", str(blocker / "sub")], capsys)
 
 
 def test_missing_optional_dependency_names_the_extra(monkeypatch):
@@ -255,3 +187,190 @@ def test_same_seed_and_config_give_byte_identical_episodes(env_id, tmp_path):
         assert main([*args, "--out", str(tmp_path / name)]) == 0
     assert (tmp_path / "a" / "episodes.csv").read_bytes() == (tmp_path / "b" / "episodes.csv").read_bytes()
     assert (tmp_path / "a" / "training.csv").read_bytes() == (tmp_path / "b" / "training.csv").read_bytes()
+
+
+# -- results folders: nothing counted twice, nothing lost ---------------------------
+def _yield_spec(agents=("yield",)):
+    from hcdqn.experiment import ExperimentSpec
+
+    return ExperimentSpec(envs=["crosswalk-v0"], agents=list(agents), svo=[45.0], eval_episodes=2,
+                          scenario={"duration_s": 5.0}).validate()  # fmt: skip
+
+
+def test_negative_angles_are_ordinary_input(tmp_path):
+    args = ["compare", "--agents", "yield", "--svo", "-45,0", "--episodes", "1", "--out", str(tmp_path), "--no-progress", "--no-plots"]
+    assert main(args) == 0
+    assert sorted(pd.read_csv(tmp_path / "summary.csv")["svo_deg"]) == [-45.0, 0.0]
+
+
+def test_evaluating_twice_into_one_folder_replaces_the_rows(tmp_path):
+    from hcdqn.engines import run_experiment
+
+    run_experiment(_yield_spec(), tmp_path / "run", show_progress=False)
+    cell = tmp_path / "run" / "cells" / "crosswalk-v0__yield__svo45__seed0"
+    for env in ("crosswalk-v0", "crosswalk-v0", "sumo-crosswalk-v0"):
+        assert main(["evaluate", str(cell), "--env", env, "--episodes", "3", "--out", str(tmp_path / "ev")]) == 0
+    episodes = pd.read_csv(tmp_path / "ev" / "episodes.csv")
+    assert len(episodes) == 6 and not episodes.duplicated(["run_id", "env_id", "agent", "episode"]).any()
+    assert set(pd.read_csv(tmp_path / "ev" / "summary.csv")["n"]) == {3}
+
+
+def test_a_second_run_on_a_folder_in_use_is_refused_and_deletes_nothing(tmp_path, capsys):
+    from hcdqn.results import FolderLock
+
+    (tmp_path / "episodes.csv").write_text("kept\n")
+    lock = FolderLock(tmp_path)  # as the first run holds it
+    try:
+        args = ["compare", "--agents", "yield", "--episodes", "1", "--out", str(tmp_path), "--no-progress"]
+        assert main(args) == 2
+        assert "in use by another hcdqn run" in capsys.readouterr().err
+        assert (tmp_path / "episodes.csv").read_text() == "kept\n"
+    finally:
+        lock.release()
+
+
+def test_failed_cells_give_a_non_zero_exit_naming_failed_csv(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("HCDQN_FAULT_KILL_AGENT", "constant")
+    args = ["compare", "--agents", "yield,constant", "--svo", "45", "--episodes", "1", "--workers", "2", "--retries", "0",
+            "--out", str(tmp_path), "--no-progress", "--no-plots"]  # fmt: skip
+    assert main(args) == 1
+    assert f"1 cell(s) failed; their errors are in {tmp_path / 'failed.csv'}" in capsys.readouterr().err
+
+
+def test_a_write_error_gets_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
+    import hcdqn.results
+
+    def full_disk(*args):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(hcdqn.results.os, "fsync", full_disk)
+    args = ["compare", "--agents", "yield", "--episodes", "1", "--out", str(tmp_path), "--no-progress", "--no-plots"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "No space left on device" in err and "Traceback" not in err
+
+
+def test_a_failing_training_run_closes_every_env(tmp_path, monkeypatch):
+    """A dead SUMO training subprocess made envs.close() raise before the validation env was
+    closed, and every later SUMO cell of the sweep failed with 'already running'."""
+    import hcdqn.experiment as experiment
+
+    def dead_worker(*args, **kwargs):
+        raise EOFError("the training subprocess died")
+
+    real = experiment.make_vector_env
+
+    def vector_env_whose_close_fails(*args, **kwargs):
+        envs = real(*args, **kwargs)
+        close = envs.close
+
+        def failing_close():
+            close()
+            raise BrokenPipeError("already dead")
+
+        envs.close = failing_close
+        return envs
+
+    monkeypatch.setattr(experiment, "train", dead_worker)
+    monkeypatch.setattr(experiment, "make_vector_env", vector_env_whose_close_fails)
+    spec = experiment.ExperimentSpec(envs=["sumo-crosswalk-v0"], agents=["dqn"], svo=[45.0], train_steps=50, eval_episodes=1).validate()
+    with pytest.raises((EOFError, BrokenPipeError)):
+        experiment.run_cell(spec.expand()[0], spec, tmp_path)
+    env = gym.make("sumo-crosswalk-v0")  # the validation env of the failed cell let go of libsumo
+    try:
+        env.reset(seed=0)
+    finally:
+        env.close()
+
+
+def test_resume_keeps_one_line_ending_and_whole_rows(tmp_path):
+    from hcdqn.engines import run_experiment
+
+    spec = _yield_spec(agents=["yield", "ttc"])
+    run_experiment(spec, tmp_path, show_progress=False)
+    (tmp_path / "completed.txt").write_text("crosswalk-v0__yield__svo45__seed0\n")
+    with open(tmp_path / "episodes.csv", "a") as fh:
+        fh.write("crosswalk-v0__ttc__svo45__seed0,crosswalk-v0,high")  # a row torn by a crash
+    run_experiment(spec, tmp_path, resume=True, show_progress=False)
+    raw = (tmp_path / "episodes.csv").read_bytes()
+    assert b"\r\n" not in raw and raw.endswith(b"\n")
+    assert len(pd.read_csv(tmp_path / "episodes.csv")) == 4
+
+
+def test_result_files_respect_the_umask_and_leave_no_temporary_files(tmp_path, monkeypatch):
+    import os
+
+    from hcdqn.results import FILE_MODE, atomic_write_text
+
+    atomic_write_text(tmp_path / "a.json", "{}")
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == FILE_MODE == 0o666 & ~_current_umask()
+
+    def no_rename(*args):
+        raise OSError(5, "I/O error")
+
+    monkeypatch.setattr(os, "replace", no_rename)
+    with pytest.raises(OSError):
+        atomic_write_text(tmp_path / "b.json", "{}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]
+
+
+def _current_umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_a_failed_append_leaves_no_partial_row(tmp_path, monkeypatch):
+    import hcdqn.results
+    from hcdqn.results import CsvAppender
+
+    writer = CsvAppender(tmp_path / "x.csv", ["a", "b"])
+    writer.write([{"a": 1, "b": 2}])
+
+    def full_disk(*args):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(hcdqn.results.os, "fsync", full_disk)
+    with pytest.raises(OSError):
+        writer.write([{"a": 3, "b": 4}])
+    writer.close()
+    assert (tmp_path / "x.csv").read_text() == "a,b\n1,2\n"
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="parent-death signal is Linux's")
+def test_workers_exit_when_their_parent_is_killed(tmp_path):
+    cmd = [sys.executable, "-m", "hcdqn.cli", "compare", "--agents", "dqn", "--svo", "0,45", "--steps", "100000",
+           "--episodes", "1", "--workers", "2", "--out", str(tmp_path), "--no-progress", "--no-plots"]  # fmt: skip
+    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline and len(_children(parent.pid)) < 3:  # the resource tracker and two workers
+        time.sleep(0.2)
+    workers = _children(parent.pid)
+    assert len(workers) >= 3
+    parent.kill()
+    parent.wait(10)
+    deadline = time.time() + 20
+    while time.time() < deadline and any(Path(f"/proc/{w}").exists() and "Z" not in _state(w) for w in workers):
+        time.sleep(0.2)
+    assert not any(Path(f"/proc/{w}").exists() and "Z" not in _state(w) for w in workers)
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"

@@ -10,6 +10,7 @@ Rows are appended as cells complete; ``completed.txt`` lists finished cells, so
 from __future__ import annotations
 
 import contextlib
+import copy
 import csv
 import json
 import math
@@ -225,7 +226,8 @@ def _qlearning_config(values: dict, total_steps: int, seed: int) -> QLearningCon
 
 def env_config(env_id: str, overrides: dict, svo_deg: float) -> dict:
     """The user config for `env_id`: `overrides` plus the cell's SVO angle; validated."""
-    config = json.loads(json.dumps(overrides or {}))
+    resolve_config(overrides)  # every key, the sumo section too, even where this backend drops it
+    config = copy.deepcopy(overrides or {})
     config.setdefault("svo", {})["angle_deg"] = svo_deg
     if BACKENDS[env_id] == "highway" and "sumo" in config:
         config = {k: v for k, v in config.items() if k != "sumo"}

@@ -77,7 +77,7 @@ def test_trainer_stores_the_final_observation_and_only_termination():
             obs, r, term, trunc, info = super().step(1)
             return obs, r, term, self.t >= 2, info  # truncates after 2 steps, before the chain's end
 
-    cfg = DQNConfig(total_steps=6, learning_starts=100, buffer_size=16, seed=0)
+    cfg = DQNConfig(total_steps=6, learning_starts=100, buffer_size=16, batch_size=8, seed=0)
     agent = train(make_vector_env([lambda: Stub(n=10)]), cfg)
     buf = agent.buffer
     assert buf.size == 6 and not buf.terminated[:6].any()  # truncation is not termination

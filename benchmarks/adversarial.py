@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import pickle
 import sys
 import tempfile
 import time
@@ -27,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from tests.bad_inputs import BAD_NET, CASES  # noqa: E402
+from tests.bad_inputs import CASES, damage_cell, fill, write_files  # noqa: E402
 
 TIMEOUT_S = 120
 
@@ -110,16 +111,6 @@ def generated_cases() -> list[tuple]:
     return cases
 
 
-def fill(value, d: str, run: str):
-    if isinstance(value, str):
-        return value.replace("{d}", d).replace("{run}", run)
-    if isinstance(value, dict):
-        return {k: fill(v, d, run) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(fill(v, d, run) for v in value)
-    return value
-
-
 def run_case(case: tuple, folder: str, run: str, log: str) -> None:
     """In the child: run one case with stdout and stderr in `log`; exit with its status."""
     os.dup2(os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), 1)
@@ -128,34 +119,15 @@ def run_case(case: tuple, folder: str, run: str, log: str) -> None:
     os.environ.pop("WAYLAND_DISPLAY", None)
     _, kind, payload, _ = case
     payload = fill(payload, folder, run)
-    for name, text in {**BAD_NET, **(payload[1] if kind == "cli" else {})}.items():
-        path = Path(folder) / name
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(text if isinstance(text, bytes) else fill(text, folder, run).encode())
-    if kind == "cli":
+    write_files(Path(folder), payload[1] if kind == "cli" else {})
+    if kind in ("cli", "cell"):
         from hcdqn.cli import main
 
+        if kind == "cell":
+            cell, how, *names = payload
+            damage_cell(Path(run) / "cells" / cell, Path(folder) / cell, how, names)
+            sys.exit(main(["evaluate", f"{folder}/{cell}", "--env", "crosswalk-v0", "--episodes", "1", "--out", f"{folder}/ev"]))
         sys.exit(main(payload[0]))
-    if kind == "cell":
-        import shutil
-
-        import torch
-
-        from hcdqn.cli import main
-
-        cell, how, *names = payload
-        target = Path(folder) / cell
-        shutil.copytree(Path(run) / "cells" / cell, target)
-        for name in names:
-            if how == "delete":
-                (target / name).unlink()
-            elif how == "garble":
-                (target / name).write_bytes(b"\x00garbage")
-            else:
-                state = torch.load(target / name, weights_only=False)
-                del state["q"], state["target"]
-                torch.save(state, target / name)
-        sys.exit(main(["evaluate", str(target), "--env", "crosswalk-v0", "--episodes", "1", "--out", f"{folder}/ev"]))
     import gymnasium as gym
 
     import hcdqn  # noqa: F401
@@ -185,6 +157,8 @@ def judge(case: tuple, code: int | None, err: str, folder: str, run: str) -> str
         return "exit 0"
     if "Traceback" in err:
         return "traceback: " + (lines[-1] if lines else "")
+    if case[1] in ("make", "reset"):  # the answer is the exception; gymnasium may warn before it
+        lines = [line for line in lines if line.startswith("ConfigError: ")]
     if len(lines) != 1:
         return f"{len(lines)} lines on stderr"
     if expected not in lines[0]:
@@ -196,8 +170,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", default="", help="run the cases whose id contains this")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--save-cases", help="write the cases to this file (pickle) and stop")
+    parser.add_argument("--load-cases", help="run the cases of this file (to try an older checkout)")
+    parser.add_argument("--any-message", action="store_true", help="judge the exit and the line count only, not the text")
     args = parser.parse_args()
-    cases = [c for c in [*CASES, *generated_cases()] if args.only in c[0]]
+    if args.load_cases:
+        cases = pickle.loads(Path(args.load_cases).read_bytes())
+    else:
+        cases = [*CASES, *generated_cases()]
+    if args.save_cases:
+        Path(args.save_cases).write_bytes(pickle.dumps(cases))
+        return
+    cases = [c for c in cases if args.only in c[0]]
+    if args.any_message:
+        cases = [(cid, kind, payload, "") for cid, kind, payload, _ in cases]
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["hcdqn.cli", "hcdqn.experiment", "hcdqn.backends.highway_crosswalk", "hcdqn.backends.sumo_env"])
     start = time.perf_counter()
@@ -230,7 +216,8 @@ def main() -> None:
     unclean = [(cid, why) for cid, why, _ in results if why]
     for cid, why in sorted(unclean):
         print(f"NOT CLEAN {cid}: {why}")
-    table = sum(1 for c in cases if c in CASES)
+    table_ids = {c[0] for c in CASES}
+    table = sum(1 for c in cases if c[0] in table_ids)
     print(f"tried {len(results)} bad inputs ({table} from the test table, {len(results) - table} generated); "
           f"answered with one line, a non-zero exit and no traceback: {len(results) - len(unclean)} "
           f"({time.perf_counter() - start:.0f} s)")  # fmt: skip

@@ -139,6 +139,14 @@ class ExperimentSpec:
                 f"scenario svo.angle_deg = {angle!r} is invalid in an experiment; allowed: leave it out (each cell's "
                 "angle comes from svo, --svo or cells)"
             )
+        for section in ("dqn", "qlearning"):
+            for table in [getattr(self, section), *(v.get(section, {}) for v in self.variants)]:
+                for key, instead in (("total_steps", "train_steps"), ("seed", "seeds")):
+                    if key in table:
+                        raise ConfigError(
+                            f"{section}.{key} = {table[key]!r} is invalid in an experiment; allowed: leave it out (set by "
+                            f"the spec's {instead})"
+                        )
         for variant in [{}, *self.variants]:
             DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)

@@ -11,6 +11,8 @@ A case is (id, kind, payload, expected message fragment):
 
 from __future__ import annotations
 
+from pathlib import Path
+
 SPEC = 'envs = ["crosswalk-v0"]\nagents = ["yield"]\nsvo = [45]\neval_episodes = 1\n'
 BAD_NET = {"empty.net.xml": "<net></net>\n", "broken.net.xml": "<net><edge id='a'>\n", "plain.xml": "<routes/>\n"}
 
@@ -121,6 +123,9 @@ CASES = [
     spec_case("spec-dqn-threads", SPEC + "[dqn]\ntorch_threads = 0\n", "dqn.torch_threads = 0 is invalid"),
     spec_case("spec-dqn-batch-over-buffer", SPEC + "[dqn]\nbatch_size = 256\nbuffer_size = 100\n", "dqn.batch_size = 256 is invalid; allowed: at most dqn.buffer_size (100)"),
     spec_case("spec-dqn-device", SPEC + '[dqn]\ndevice = "tpu"\n', "dqn.device = 'tpu' is invalid; allowed: one of 'cpu', 'cuda', 'auto'"),
+    spec_case("spec-dqn-total-steps", SPEC + "[dqn]\ntotal_steps = 5\n", "dqn.total_steps = 5 is invalid in an experiment; allowed: leave it out"),
+    spec_case("spec-qlearning-seed", SPEC + "[qlearning]\nseed = 5\n", "qlearning.seed = 5 is invalid in an experiment"),
+    spec_case("spec-variant-dqn-seed", SPEC + 'variants = [{name = "a", dqn = {seed = 1}}]\n', "dqn.seed = 1 is invalid in an experiment"),
     spec_case("spec-qlearning-gamma", SPEC + "[qlearning]\ngamma = 2\n", "qlearning.gamma = 2 is invalid; allowed: a number in [0, 1]"),
     spec_case("spec-qlearning-bins", SPEC + "[qlearning]\nspeed_bins = 0\n", "qlearning.speed_bins = 0 is invalid"),
     spec_case("spec-qlearning-unknown", SPEC + "[qlearning]\nalpha = 0.1\n", "unknown key 'qlearning.alpha'"),
@@ -211,3 +216,41 @@ CASES = [
         ]
     ],
 ]
+
+
+# -- laying out a case ---------------------------------------------------------------
+def fill(value, d: str, run: str):
+    """`value` with ``{d}`` (the case's folder) and ``{run}`` (the trained results folder) filled in."""
+    if isinstance(value, str):
+        return value.replace("{d}", d).replace("{run}", run)
+    if isinstance(value, dict):
+        return {k: fill(v, d, run) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(fill(v, d, run) for v in value)
+    return value
+
+
+def write_files(folder: Path, files: dict) -> None:
+    for name, text in {**BAD_NET, **files}.items():
+        path = Path(folder) / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(text if isinstance(text, bytes) else text.encode())
+
+
+def damage_cell(source: Path, target: Path, how: str, names) -> None:
+    """Copy a trained cell folder and damage its files: delete, garble or drop_keys (of a checkpoint)."""
+    import shutil
+
+    import torch
+
+    shutil.copytree(source, target)
+    for name in names:
+        path = Path(target) / name
+        if how == "delete":
+            path.unlink()
+        elif how == "garble":
+            path.write_bytes(b"\x00garbage")
+        elif how == "drop_keys":
+            state = torch.load(path, weights_only=False)
+            del state["q"], state["target"]
+            torch.save(state, path)

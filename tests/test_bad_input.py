@@ -1,17 +1,15 @@
 """Every bad input of ``tests/bad_inputs.py`` gets a one-line error naming the key and what is
 allowed: from the CLI a non-zero exit with no traceback, from the API a ConfigError."""
 
-import shutil
 from pathlib import Path
 
 import gymnasium as gym
 import pytest
-import torch
 
 import hcdqn  # noqa: F401
 from hcdqn.cli import main
 from hcdqn.errors import ConfigError
-from tests.bad_inputs import BAD_NET, CASES
+from tests.bad_inputs import CASES, damage_cell, fill, write_files
 
 
 @pytest.fixture(scope="module")
@@ -21,37 +19,6 @@ def trained(tmp_path_factory) -> Path:
             "--out", str(out), "--no-progress", "--no-plots"]  # fmt: skip
     assert main(args) == 0
     return out
-
-
-def fill(value, d: str, run: str):
-    if isinstance(value, str):
-        return value.replace("{d}", d).replace("{run}", run)
-    if isinstance(value, dict):
-        return {k: fill(v, d, run) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(fill(v, d, run) for v in value)
-    return value
-
-
-def write_files(folder: Path, files: dict) -> None:
-    for name, text in {**BAD_NET, **files}.items():
-        path = folder / name
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(text if isinstance(text, bytes) else text.encode())
-
-
-def damage_cell(source: Path, target: Path, how: str, names: tuple[str, ...]) -> None:
-    shutil.copytree(source, target)
-    for name in names:
-        path = target / name
-        if how == "delete":
-            path.unlink()
-        elif how == "garble":
-            path.write_bytes(b"\x00garbage")
-        elif how == "drop_keys":
-            state = torch.load(path, weights_only=False)
-            del state["q"], state["target"]
-            torch.save(state, path)
 
 
 def one_line_cli_error(args, capsys) -> str:
@@ -71,7 +38,7 @@ def test_bad_input_gets_a_one_line_answer(cid, kind, payload, expected, tmp_path
     write_files(tmp_path, {})
     if kind == "cli":
         args, files = payload
-        write_files(tmp_path, {k: fill(v, d, run) if isinstance(v, str) else v for k, v in files.items()})
+        write_files(tmp_path, fill(files, d, run))
         assert expected in one_line_cli_error(args, capsys)
     elif kind == "cell":
         cell, how, *names = payload

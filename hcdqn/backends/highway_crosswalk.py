@@ -32,16 +32,16 @@ from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle, RoadObject
 
+from hcdqn.errors import ConfigError
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.pedestrian_model import (
     HESITATION_TTA_S,
     PedestrianSpec,
+    SceneOptions,
     accepts_gap,
     draw_pedestrians,
-    SceneOptions,
     time_to_arrival,
 )
-from hcdqn.errors import ConfigError
 from hcdqn.scenario import default_config, load_scenario, resolve_config, speed_limit_mps
 from hcdqn.task import CrossingTask
 

@@ -374,3 +374,26 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except OSError:
         return "Z"
+
+
+def test_a_full_disk_gets_one_line_and_exit_1(tmp_path):
+    import resource
+
+    def small_file_limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (30_000, 30_000))  # as `ulimit -f`: writes past it fail
+
+    cmd = [sys.executable, "-m", "hcdqn.cli", "compare", "--agents", "yield", "--svo", "45", "--episodes", "200",
+           "--out", str(tmp_path), "--no-progress", "--no-plots"]  # fmt: skip
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, preexec_fn=small_file_limit)
+    assert out.returncode == 1, out.stderr
+    assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
+    failed = tmp_path / "failed.csv"  # the cell's own files overflowed, or else the results files did
+    assert "File too large" in out.stderr or "OSError" in failed.read_text()
+
+
+def test_nothing_in_the_project_points_outside_it():
+    tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files"], capture_output=True, text=True).stdout.split()
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in (".py", ".md", ".toml", ".txt", ".cfg") and path.is_file():
+            assert "/".join(("..", "shared")) not in path.read_text(errors="replace"), name

@@ -141,12 +141,6 @@ def print_summary(summary) -> None:
     print(view.to_string(index=False, float_format=lambda x: f"{x:.3f}"))
 
 
-def _out(text: str) -> Path:
-    if not text.strip():
-        raise ConfigError(f"--out = {text!r} is invalid; allowed: a folder path")
-    return Path(text)
-
-
 def _count_failed(out: Path) -> int:
     path = out / "failed.csv"
     return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
@@ -155,10 +149,9 @@ def _count_failed(out: Path) -> int:
 def _run(spec, args) -> int:
     from hcdqn.engines import run_experiment
 
-    out = _out(args.out)
     summary = run_experiment(
         spec,
-        out,
+        args.out,  # checked there, an empty one included
         engine=args.engine,
         workers=args.workers,
         retries=args.retries,
@@ -167,6 +160,7 @@ def _run(spec, args) -> int:
         show_progress=not args.no_progress,
     )
     print_summary(summary)
+    out = Path(args.out)
     if not args.no_plots:
         from hcdqn.plots import plot_results
 
@@ -200,7 +194,7 @@ def cmd_evaluate(args) -> int:
 
     if args.episodes < 1:
         raise ConfigError(f"--episodes = {args.episodes} is invalid; allowed: an integer >= 1")
-    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, _out(args.out), args.video))
+    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, args.out, args.video))
     return 0
 
 

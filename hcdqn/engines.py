@@ -60,7 +60,7 @@ def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn
 
 def run_experiment(
     spec: ExperimentSpec,
-    out: Path,
+    out: str | Path,
     *,
     engine: str = "local",
     workers: int = 1,

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import json
 import math
 import re
@@ -37,6 +36,8 @@ from hcdqn.results import (
     FolderLock,
     atomic_write_text,
     ensure_writable,
+    keep_rows,
+    read_text,
     write_config,
     write_summary,
 )
@@ -133,11 +134,11 @@ class ExperimentSpec:
             for key in ("dqn", "qlearning"):
                 _check_type(f"variants.{key}", variant.get(key, {}), "table")
         _refuse_repeats("variants.name", [v["name"] for v in self.variants])
-        angle = self.scenario.get("svo", {}).get("angle_deg") if isinstance(self.scenario.get("svo"), dict) else None
-        if angle is not None:
+        svo = self.scenario.get("svo")
+        if isinstance(svo, dict) and "angle_deg" in svo:
             raise ConfigError(
-                f"scenario svo.angle_deg = {angle!r} is invalid in an experiment; allowed: leave it out (each cell's "
-                "angle comes from svo, --svo or cells)"
+                f"scenario svo.angle_deg = {svo['angle_deg']!r} is invalid in an experiment; allowed: leave it out (each "
+                "cell's angle comes from svo, --svo or cells)"
             )
         for section in ("dqn", "qlearning"):
             for table in [getattr(self, section), *(v.get(section, {}) for v in self.variants)]:
@@ -350,11 +351,8 @@ class _TrainingLog:
         self.run_id = cell.run_id
         self.rows: list[dict] = []
         if keep_until_step is not None and path.exists() and path.stat().st_size:
-            CsvAppender(path, TRAINING_COLUMNS).close()  # checks the header and cuts a torn last line
-            frame = pd.read_csv(path)
-            frame = frame[frame["step"] <= keep_until_step]
-            atomic_write_text(path, frame.to_csv(index=False))
-            self.rows = frame.to_dict("records")
+            keep_rows(path, lambda row: int(row[1]) <= keep_until_step)  # column 1 is the step
+            self.rows = pd.read_csv(path).to_dict("records")
         else:
             path.unlink(missing_ok=True)
         self.file = CsvAppender(path, TRAINING_COLUMNS)
@@ -442,20 +440,21 @@ def read_run_info(run_dir: Path) -> dict:
         raise ConfigError(f"run {run_dir}: no run.json (expected a folder RESULTS/cells/<run_id>)")
     try:
         info = json.loads(read_text(run_path))
-        cell, task = info["cell"], info["task_config"]
-        fields = (cell["agent"], cell["env_id"], float(cell["svo_deg"]), int(cell["seed"]), dict(task), info["run_id"])
+        cell = info["cell"]
+        agent, env_id = cell["agent"], cell["env_id"]
+        float(cell["svo_deg"]), int(cell["seed"]), dict(info["task_config"]), info["run_id"]  # present, of their types
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"run {run_dir}: run.json is damaged ({type(exc).__name__}: {exc}); allowed: one written by hcdqn") from None
-    if fields[0] not in AGENTS:
-        raise ConfigError(f"run {run_dir}: agent = {fields[0]!r} in run.json is invalid; allowed: one of {', '.join(AGENTS)}")
-    if fields[1] not in ENV_IDS:
-        raise ConfigError(f"run {run_dir}: env_id = {fields[1]!r} in run.json is invalid; allowed: one of {', '.join(ENV_IDS)}")
+    if agent not in AGENTS:
+        raise ConfigError(f"run {run_dir}: agent = {agent!r} in run.json is invalid; allowed: one of {', '.join(AGENTS)}")
+    if env_id not in ENV_IDS:
+        raise ConfigError(f"run {run_dir}: env_id = {env_id!r} in run.json is invalid; allowed: one of {', '.join(ENV_IDS)}")
     return info
 
 
-def load_policy(run_dir: Path, observation_space=None, action_space=None):
-    """The agent saved in a cell folder, for ``hcdqn evaluate``."""
-    info = read_run_info(run_dir)
+def load_policy(run_dir: Path, observation_space=None, action_space=None, info: dict | None = None):
+    """The agent saved in a cell folder, for ``hcdqn evaluate``; `info` is its run.json, if already read."""
+    info = info or read_run_info(run_dir)
     agent = info["cell"]["agent"]
     if agent == "dqn":
         return info, DQNAgent.load(best_checkpoint(Path(run_dir) / "agent.pt"), observation_space, action_space)
@@ -478,7 +477,7 @@ def load_policy(run_dir: Path, observation_space=None, action_space=None):
     return info, make_rule(agent, resolve_config(info["task_config"]))
 
 
-def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: Path, video: str | None = None) -> pd.DataFrame:
+def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: str | Path, video: str | None = None) -> pd.DataFrame:
     """``hcdqn evaluate``: a saved cell on any env, its rows replacing earlier ones of the same evaluation."""
     if env_id not in ENV_IDS:
         raise ConfigError(f"--env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
@@ -491,7 +490,7 @@ def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: Path, video: st
     probe = make_env(env_id, config)
     spaces = probe.observation_space, probe.action_space
     probe.close()
-    _, policy = load_policy(run_dir, *spaces)
+    _, policy = load_policy(run_dir, *spaces, info=info)
     name = f"{cell['agent']}[{cell['variant']}]" if cell.get("variant") else cell["agent"]
     label = name if env_id == cell["env_id"] else f"{name}<-{cell['env_id']}"
     out = ensure_writable(out)
@@ -540,7 +539,7 @@ class ExperimentRunner:
     It holds a lock on the results folder from start to ``finish``: a second run on the same
     ``--out`` is refused rather than deleting the files the first one is writing."""
 
-    def __init__(self, spec: ExperimentSpec, out: Path, resume: bool = False) -> None:
+    def __init__(self, spec: ExperimentSpec, out: str | Path, resume: bool = False) -> None:
         self.spec, self.out, self.resume = spec, ensure_writable(out), resume
         self.lock = FolderLock(self.out)
         try:
@@ -572,7 +571,6 @@ class ExperimentRunner:
         self.episodes = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
         self.training = CsvAppender(out / "training.csv", TRAINING_COLUMNS)
         self.failed = CsvAppender(out / "failed.csv", FAILED_COLUMNS)
-        self.failures = 0
 
     def record(self, result: dict) -> None:
         self.training.write(result["training"])
@@ -584,7 +582,6 @@ class ExperimentRunner:
 
     def record_failure(self, run_id: str, error: str) -> None:
         self.failed.write([{"run_id": run_id, "error": error}])
-        self.failures += 1
 
     def finish(self) -> pd.DataFrame:
         try:
@@ -616,40 +613,14 @@ def first_difference(a, b, path: str = "") -> str | None:
     """The first key path where two JSON values differ, or None."""
     if isinstance(a, dict) and isinstance(b, dict):
         for key in [*a, *(k for k in b if k not in a)]:
-            if key not in a or key not in b:
-                return f"{path}.{key}".lstrip(".")
-            found = first_difference(a[key], b[key], f"{path}.{key}")
+            where = f"{path}.{key}" if path else str(key)
+            found = where if key not in a or key not in b else first_difference(a[key], b[key], where)
             if found:
-                return found.lstrip(".")
+                return found
         return None
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        for i, (x, y) in enumerate(zip(a, b)):
-            found = first_difference(x, y, f"{path}[{i}]")
-            if found:
-                return found.lstrip(".")
-        return None
-    return None if a == b else (path.lstrip(".") or "(top level)")
-
-
-def read_text(path: Path) -> str:
-    try:
-        return Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not UTF-8 text; allowed: a file written by hcdqn (move it away)") from None
-
-
-def keep_rows(path: Path, keep: Callable[[list[str]], bool]) -> None:
-    """Keep the rows of a results CSV for which `keep(fields)` holds, byte for byte, dropping a torn last line."""
-    if not path.is_file() or not path.stat().st_size:
-        return
-    lines = read_text(path).splitlines(keepends=True)
-    header, rows = lines[0], lines[1:]
-    if header.rstrip("\r\n").split(",")[0] != "run_id":
-        raise ConfigError(f"{path}: not an hcdqn results file; allowed: a file written by hcdqn (move it away)")
-    if rows and not rows[-1].endswith("\n"):
-        rows = rows[:-1]  # torn by a crash mid-write
-    kept = [line for line in rows if keep(next(csv.reader([line]), [""]))]
-    atomic_write_text(path, header.rstrip("\r\n") + "\n" + "".join(line.rstrip("\r\n") + "\n" for line in kept))
+        return next((f for i, (x, y) in enumerate(zip(a, b)) if (f := first_difference(x, y, f"{path}[{i}]"))), None)
+    return None if a == b else (path or "(top level)")
 
 
 def format_error(exc: BaseException) -> str:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hcdqn.errors import ConfigError
-from hcdqn.scenario import PEDESTRIAN_TYPES, Field, validate_table
+from hcdqn.scenario import PEDESTRIAN_TYPES, Field, speed_limit_mps, validate_table
 
 # critical gap [s] mean and sd, chance of hesitating, its duration range [s], speed factor
 TYPE_PARAMS = {
@@ -131,10 +131,10 @@ class SceneOptions:
     ego_speed: float | None = None
 
     @classmethod
-    def parse(cls, options, config: dict, backend_keys: tuple[str, ...] = ()) -> SceneOptions:
+    def parse(cls, options, config: dict) -> SceneOptions:
         if options is None:
             return cls()
-        allowed = ("pedestrians", "ego_speed", *backend_keys)
+        allowed = ("pedestrians", "ego_speed")
         if not isinstance(options, dict):
             raise ConfigError(f"options = {options!r} is invalid; allowed: a dict with keys {', '.join(allowed)}")
         for key in options:
@@ -143,8 +143,8 @@ class SceneOptions:
         peds = options.get("pedestrians")
         speed = options.get("ego_speed")
         if speed is not None:
-            v_max = config["road"]["speed_limit_kmh"] / 3.6
-            speed = validate_table({"ego_speed": speed}, {"ego_speed": Field(0.0, "float", 0.0, v_max)}, "options")["ego_speed"]
+            schema = {"ego_speed": Field(0.0, "float", 0.0, speed_limit_mps(config))}
+            speed = validate_table({"ego_speed": speed}, schema, "options")["ego_speed"]
         return cls(scripted_pedestrians(peds, config) if peds is not None else None, speed)
 
 

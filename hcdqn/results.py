@@ -13,6 +13,7 @@ import subprocess
 import tempfile
 from importlib import metadata
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -26,7 +27,7 @@ SUMMARY_KEYS = ["env_id", "agent", "svo_deg"]
 FAILED_COLUMNS = ["run_id", "error"]
 
 
-def ensure_writable(folder: Path, flag: str = "--out") -> Path:
+def ensure_writable(folder: str | Path, flag: str = "--out") -> Path:
     """Create `folder` and check it is writable, with a one-line error otherwise."""
     if str(folder).strip() == "":
         raise ConfigError(f"{flag} = '' is invalid; allowed: a folder path")
@@ -93,17 +94,20 @@ class CsvAppender:
 
 def repair_tail(file) -> None:
     """Cut a text file opened for update back to its last complete line."""
-    file.seek(0, os.SEEK_END)
-    size = file.tell()
-    if not size:
-        return
-    raw = file.buffer if hasattr(file, "buffer") else file
-    raw.seek(max(0, size - 65536))
-    tail = raw.read()
-    if tail.endswith(b"\n"):
-        return
-    cut = tail.rfind(b"\n")
-    file.truncate(size - len(tail) + cut + 1 if cut >= 0 else 0)
+    raw = file.buffer
+    end = pos = raw.seek(0, os.SEEK_END)
+    while pos > 0:
+        start = max(0, pos - 65536)
+        raw.seek(start)
+        chunk = raw.read(pos - start)
+        if pos == end and chunk.endswith(b"\n"):
+            return
+        cut = chunk.rfind(b"\n")
+        if cut >= 0:
+            file.truncate(start + cut + 1)
+            return
+        pos = start
+    file.truncate(0)
 
 
 def _cell(value):
@@ -163,6 +167,27 @@ class FolderLock:
         if not self.file.closed:
             fcntl.flock(self.file, fcntl.LOCK_UN)
             self.file.close()
+
+
+def read_text(path: Path) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not UTF-8 text; allowed: a file written by hcdqn (move it away)") from None
+
+
+def keep_rows(path: Path, keep: Callable[[list[str]], bool]) -> None:
+    """Keep the rows of a results CSV for which `keep(fields)` holds, byte for byte, dropping a torn last line."""
+    if not path.is_file() or not path.stat().st_size:
+        return
+    lines = read_text(path).splitlines(keepends=True)
+    header, rows = lines[0], lines[1:]
+    if header.rstrip("\r\n").split(",")[0] != "run_id":
+        raise ConfigError(f"{path}: not an hcdqn results file; allowed: a file written by hcdqn (move it away)")
+    if rows and not rows[-1].endswith("\n"):
+        rows = rows[:-1]  # torn by a crash mid-write
+    kept = [line for line in rows if keep(next(csv.reader([line]), [""]))]
+    atomic_write_text(path, header.rstrip("\r\n") + "\n" + "".join(line.rstrip("\r\n") + "\n" for line in kept))
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

@@ -1,7 +1,8 @@
-"""The shared interface: a backend-neutral snapshot, the spaces, and the observation.
+"""The shared interface: a backend-neutral snapshot, the spaces, and the observation layout.
 
-Every backend reads its simulator into a ``Snapshot`` and calls
-``build_observation``; none builds observations its own way.
+Every backend reads its simulator into a ``Snapshot``; ``CrossingTask`` encodes it
+with ``ObservationLayout``, which every decoder (the rules, the state discretiser)
+uses as well. Nothing else knows where a field sits in the vector.
 
 Frames and units
 ----------------
@@ -15,21 +16,21 @@ crossing from the ego's right has +pi/2.
 
 Observation (float32, every entry in [-1, 1]; values are clipped)
 ------------------------------------------------------------------
-index        field                   scale
-0            ego speed               / observation.speed_scale_mps (20 m/s)
-1            ego acceleration        / observation.accel_scale_mps2 (8 m/s^2)
-2            next crosswalk near edge minus s   / distance_scale_m (150 m); 1 if none is left
-3            next crosswalk far edge minus s    / distance_scale_m; 1 if none is left
+index        field (name)            scale
+0            ego speed (ego_speed)   / observation.speed_scale_mps (20 m/s)
+1            ego acceleration (ego_accel)       / observation.accel_scale_mps2 (8 m/s^2)
+2            next crosswalk near edge minus s (crosswalk_near)  / distance_scale_m (150 m); 1 if none is left
+3            next crosswalk far edge minus s (crosswalk_far)    / distance_scale_m; 1 if none is left
 then, for each of the K nearest pedestrians (by distance to the bumper; absent ones all 0):
-4 + 9k + 0   presence                1 or 0
+4 + 9k + 0   presence (present)      1 or 0
        + 1   lon                     / distance_scale_m
        + 2   lat                     / lateral_scale_m (10 m)
-       + 3   velocity along          / ped_speed_scale_mps (3 m/s)
-       + 4   velocity left           / ped_speed_scale_mps
-       + 5   cos(heading_rel)
-       + 6   sin(heading_rel)
-       + 7   in crosswalk            1 if crossing inside a crosswalk's extent, else 0
-       + 8   time until the bumper reaches the pedestrian's crossing line
+       + 3   velocity along (v_lon)  / ped_speed_scale_mps (3 m/s)
+       + 4   velocity left (v_lat)   / ped_speed_scale_mps
+       + 5   cos(heading_rel) (cos_heading)
+       + 6   sin(heading_rel) (sin_heading)
+       + 7   in crosswalk (in_crosswalk)  1 if crossing inside a crosswalk's extent, else 0
+       + 8   time until the bumper reaches the pedestrian's crossing line (tta)
              / time_scale_s (10 s); 0 while the car is over that line,
              1 once passed or while the car stands still
 The "next" crosswalk is the first whose far edge is still ahead of the ego's rear.
@@ -39,15 +40,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from gymnasium import spaces
 
 WAITING, CROSSING, DONE = 0, 1, 2
-EGO_FEATURES = 4
-PEDESTRIAN_FEATURES = 9
-FIELD_NAMES = ["ego_speed", "ego_accel", "crosswalk_near", "crosswalk_far"]
-PEDESTRIAN_FIELD_NAMES = ["present", "lon", "lat", "v_lon", "v_lat", "cos_heading", "sin_heading", "in_crosswalk", "tta"]
+EGO_FIELDS = ("ego_speed", "ego_accel", "crosswalk_near", "crosswalk_far")
+PEDESTRIAN_FIELDS = ("present", "lon", "lat", "v_lon", "v_lat", "cos_heading", "sin_heading", "in_crosswalk", "tta")
 
 
 @dataclass(slots=True)
@@ -84,13 +84,8 @@ class Snapshot:
     info: dict = field(default_factory=dict)  # backend extras, not used by the interface
 
 
-def observation_size(k: int) -> int:
-    return EGO_FEATURES + PEDESTRIAN_FEATURES * k
-
-
 def observation_space(config: dict) -> spaces.Box:
-    n = observation_size(config["observation"]["pedestrians"])
-    return spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+    return spaces.Box(-1.0, 1.0, shape=(ObservationLayout(config).size,), dtype=np.float32)
 
 
 def action_space(config: dict) -> spaces.Discrete:
@@ -116,7 +111,8 @@ def in_crosswalk(ped: PedestrianState, snapshot: Snapshot) -> bool:
 
 
 def time_to_arrival(lon: float, speed: float, length: float) -> float:
-    """Seconds until the front bumper reaches a crossing line `lon` ahead; inf once passed or standing."""
+    """Seconds until the front bumper reaches a line `lon` ahead of it: 0 while the car
+    (of `length`) is over the line; inf once it has passed it, or while it stands still."""
     if lon < -length:
         return math.inf
     if lon <= 0.0:
@@ -133,20 +129,65 @@ def _clip(x: float) -> float:
     return -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
 
 
-class ObservationBuilder:
-    """Builds observations for one config, with its scales looked up once."""
+class ObservedPedestrian(NamedTuple):
+    """One observed pedestrian, decoded (route frame, SI units; headings as cos and sin)."""
+
+    lon: float
+    lat: float
+    v_lon: float
+    v_lat: float
+    cos_heading: float
+    sin_heading: float
+    in_crosswalk: bool
+    tta_s: float
+
+
+class ObservedScene(NamedTuple):
+    """An observation, decoded."""
+
+    ego_speed: float  # [m/s]
+    ego_accel: float  # [m/s^2]
+    crosswalk_in_view: bool  # the next crosswalk's near edge lies within distance_scale_m
+    crosswalk_near: float  # its near edge minus s [m]; distance_scale_m if none is in view
+    crosswalk_far: float
+    pedestrians: list[ObservedPedestrian]  # the present ones, nearest first
+
+
+class ObservationLayout:
+    """The observation vector for one config (see the module docstring): where each field sits
+    and its scale. ``encode`` builds it from a snapshot, ``decode`` reads it back; both follow
+    ``EGO_FIELDS`` and ``PEDESTRIAN_FIELDS``."""
 
     def __init__(self, config: dict) -> None:
         cfg = config["observation"]
         self.k = cfg["pedestrians"]
+        self.size = len(EGO_FIELDS) + len(PEDESTRIAN_FIELDS) * self.k
         self.d_scale, self.lat_scale = cfg["distance_scale_m"], cfg["lateral_scale_m"]
         self.speed_scale, self.accel_scale = cfg["speed_scale_mps"], cfg["accel_scale_mps2"]
         self.v_scale, self.t_scale = cfg["ped_speed_scale_mps"], cfg["time_scale_s"]
+        self.scales = {
+            "ego_speed": self.speed_scale, "ego_accel": self.accel_scale, "crosswalk_near": self.d_scale,
+            "crosswalk_far": self.d_scale, "present": 1.0, "lon": self.d_scale, "lat": self.lat_scale,
+            "v_lon": self.v_scale, "v_lat": self.v_scale, "cos_heading": 1.0, "sin_heading": 1.0,
+            "in_crosswalk": 1.0, "tta": self.t_scale,
+        }  # fmt: skip
+        self._ego = {name: i for i, name in enumerate(EGO_FIELDS)}
+        self._ped = {name: j for j, name in enumerate(PEDESTRIAN_FIELDS)}
 
-    def __call__(self, snapshot: Snapshot) -> np.ndarray:
+    def index(self, name: str, pedestrian: int | None = None) -> int:
+        """Where field `name` sits: an ego field, or a field of the `pedestrian`-th nearest slot."""
+        if pedestrian is None:
+            return self._ego[name]
+        return len(EGO_FIELDS) + len(PEDESTRIAN_FIELDS) * pedestrian + self._ped[name]
+
+    def names(self) -> list[str]:
+        """Names of the observation entries, in order."""
+        return [*EGO_FIELDS, *(f"ped{i}_{name}" for i in range(self.k) for name in PEDESTRIAN_FIELDS)]
+
+    def encode(self, snapshot: Snapshot) -> np.ndarray:
         ego, d_scale, v_scale = snapshot.ego, self.d_scale, self.v_scale
         zone = next_crosswalk(snapshot)
-        values = [
+        values = [  # EGO_FIELDS
             _clip(ego.speed / self.speed_scale),
             _clip(ego.accel / self.accel_scale),
             1.0 if zone is None else _clip((zone[0] - ego.s) / d_scale),
@@ -155,7 +196,7 @@ class ObservationBuilder:
         nearest = sorted_pedestrians(snapshot)[: self.k]
         for ped in nearest:
             tta = time_to_arrival(ped.lon, ego.speed, ego.length)
-            values += (
+            values += (  # PEDESTRIAN_FIELDS
                 1.0,
                 _clip(ped.lon / d_scale),
                 _clip(ped.lat / self.lat_scale),
@@ -166,15 +207,22 @@ class ObservationBuilder:
                 1.0 if in_crosswalk(ped, snapshot) else 0.0,
                 1.0 if tta == math.inf else _clip(tta / self.t_scale),
             )
-        values += [0.0] * (PEDESTRIAN_FEATURES * (self.k - len(nearest)))
+        values += [0.0] * (len(PEDESTRIAN_FIELDS) * (self.k - len(nearest)))
         return np.array(values, dtype=np.float32)
 
-
-def build_observation(snapshot: Snapshot, config: dict) -> np.ndarray:
-    """The observation vector of `snapshot` (see the module docstring)."""
-    return ObservationBuilder(config)(snapshot)
-
-
-def describe_observation(k: int) -> list[str]:
-    """Names of the observation entries, in order."""
-    return FIELD_NAMES + [f"ped{i}_{name}" for i in range(k) for name in PEDESTRIAN_FIELD_NAMES]
+    def decode(self, obs: np.ndarray) -> ObservedScene:
+        """`obs` in SI units; the values keep the observation's float32 precision."""
+        ego = {name: obs[i] * self.scales[name] for name, i in self._ego.items()}
+        slots = obs[len(EGO_FIELDS) :].reshape(self.k, len(PEDESTRIAN_FIELDS))
+        col = {name: slots[:, j] * self.scales[name] for name, j in self._ped.items()}
+        pedestrians = [
+            ObservedPedestrian(
+                col["lon"][i], col["lat"][i], col["v_lon"][i], col["v_lat"][i], col["cos_heading"][i],
+                col["sin_heading"][i], bool(col["in_crosswalk"][i] > 0.5), col["tta"][i],
+            )  # fmt: skip
+            for i in np.flatnonzero(col["present"] >= 0.5)
+        ]
+        in_view = bool(obs[self._ego["crosswalk_near"]] < 1.0)
+        return ObservedScene(
+            ego["ego_speed"], ego["ego_accel"], in_view, ego["crosswalk_near"], ego["crosswalk_far"], pedestrians
+        )

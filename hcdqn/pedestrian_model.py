@@ -1,24 +1,33 @@
-"""Pedestrian behaviour parameters, drawn the same way for every backend.
+"""Pedestrians, the same for every backend: how they are drawn, and how they decide.
 
 Each pedestrian has a type (its own social orientation) that sets its critical
 gap and hesitation; its walking speed is drawn per pedestrian from a clipped
-normal. Gap acceptance: a pedestrian at the curb steps off only once the car's
-time to arrival at its crossing line is at least its critical gap (or the car
-stands still, or has passed). With ``safe_step_off`` it also never steps out in
-front of a car that could not stop before its line braking at
-``safe_decel_mps2`` after a ``REACTION_S`` delay, plus ``STOP_MARGIN_M``. This
-spawn rule is what makes every default episode solvable.
+normal. ``Pedestrian`` is the one state machine every backend drives:
+
+WAITING   at its curb. It steps off once it accepts the gap to every car that
+          approaches its line (``accepts_gap``): the car's time to arrival is at
+          least its critical gap (or the car stands still, or has passed). With
+          ``safe_step_off`` it also never steps out in front of a car that could not
+          stop before its line braking at ``safe_decel_mps2`` after a ``REACTION_S``
+          delay, plus ``STOP_MARGIN_M``. This rule is what makes every default
+          episode solvable.
+CROSSING  walks at its speed; it may pause (hesitate) for its hesitation time while
+          the ego is less than ``HESITATION_TTA_S`` from its line.
+DONE      has reached the far curb and walks on along the sidewalk.
+
+The backends only execute its decisions: highway-env moves a ``RoadObject``,
+SUMO ends the person's waiting stage and sets its walking speed.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from hcdqn.errors import ConfigError
+from hcdqn.interface import CROSSING, DONE, WAITING, time_to_arrival
 from hcdqn.scenario import PEDESTRIAN_TYPES, Field, speed_limit_mps, validate_table
 
 # critical gap [s] mean and sd, chance of hesitating, its duration range [s], speed factor
@@ -152,19 +161,63 @@ def stopping_distance(speed: float, decel: float) -> float:
     return speed * REACTION_S + speed * speed / (2.0 * decel) + STOP_MARGIN_M
 
 
-def accepts_gap(spec: PedestrianSpec, gap_to_line_m: float, ego_speed: float, ego_length: float, config: dict) -> bool:
-    """Whether a pedestrian at the curb steps off now, given the car's bumper `gap_to_line_m` before its line."""
-    if gap_to_line_m < -ego_length:
+@dataclass(frozen=True, slots=True)
+class Approach:
+    """A car as a pedestrian at its line sees it."""
+
+    gap_m: float  # from the car's front bumper to the pedestrian's crossing line, positive before it [m]
+    speed: float  # [m/s]
+    length: float  # [m]
+
+    def time_to_line(self) -> float:
+        return time_to_arrival(self.gap_m, self.speed, self.length)
+
+
+def accepts_gap(spec: PedestrianSpec, car: Approach, config: dict) -> bool:
+    """Whether a pedestrian at the curb steps off now in front of `car`."""
+    if car.gap_m < -car.length:
         return True  # the car has passed
-    if gap_to_line_m < STOP_MARGIN_M:
+    if car.gap_m < STOP_MARGIN_M:
         return False  # the car is over the line, or stands too close to it
-    if ego_speed < 0.1:
+    if car.speed < 0.1:
         return True  # the car is standing and yields
-    if gap_to_line_m / ego_speed < spec.critical_gap_s:
+    if car.time_to_line() < spec.critical_gap_s:
         return False
     cfg = config["pedestrians"]
-    return not cfg["safe_step_off"] or gap_to_line_m >= stopping_distance(ego_speed, cfg["safe_decel_mps2"])
+    return not cfg["safe_step_off"] or car.gap_m >= stopping_distance(car.speed, cfg["safe_decel_mps2"])
 
 
-def time_to_arrival(gap_to_line_m: float, ego_speed: float) -> float:
-    return gap_to_line_m / ego_speed if gap_to_line_m > 0 and ego_speed > 1e-3 else math.inf
+@dataclass(slots=True)
+class Pedestrian:
+    """One pedestrian's decisions (see the module docstring). A backend calls, once per
+    simulation step, ``consider_crossing`` while it is WAITING and ``walking_speed`` while it
+    is CROSSING, and ``reach_far_curb`` when its pedestrian arrives there."""
+
+    spec: PedestrianSpec
+    phase: int = WAITING
+    wait_time_s: float = 0.0  # waiting at the curb so far [s]
+    hesitation_left_s: float = field(init=False)  # hesitation still to come [s]
+
+    def __post_init__(self) -> None:
+        self.hesitation_left_s = self.spec.hesitation_s
+
+    def consider_crossing(self, dt: float, cars: list[Approach], config: dict) -> bool:
+        """Step off (True) if it accepts the gap to every car, else wait `dt` longer."""
+        if all(accepts_gap(self.spec, car, config) for car in cars):
+            self.phase = CROSSING
+            return True
+        self.keep_waiting(dt)
+        return False
+
+    def keep_waiting(self, dt: float) -> None:
+        self.wait_time_s += dt
+
+    def walking_speed(self, dt: float, ego: Approach) -> float:
+        """Its speed for the next `dt`: 0 while it hesitates, with the ego close to its line."""
+        if self.hesitation_left_s > 0 and 0.0 < ego.time_to_line() < HESITATION_TTA_S:
+            self.hesitation_left_s -= dt
+            return 0.0
+        return self.spec.speed_mps
+
+    def reach_far_curb(self) -> None:
+        self.phase = DONE

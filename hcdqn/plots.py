@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from hcdqn.errors import ConfigError  # noqa: E402
-from hcdqn.interface import CROSSING, EgoState, ObservationBuilder, PedestrianState, Snapshot  # noqa: E402
+from hcdqn.interface import CROSSING, EgoState, ObservationLayout, PedestrianState, Snapshot  # noqa: E402
 from hcdqn.risk import RiskParams, collision_risk  # noqa: E402
 from hcdqn.results import ensure_writable  # noqa: E402
 from hcdqn.scenario import resolve_config  # noqa: E402
@@ -64,7 +64,7 @@ def plot_q_values(out: Path, plots: Path) -> list[Path]:
         accels = config["action"]["accelerations_mps2"]
         brake, accel = int(np.argmin(accels)), int(np.argmax(accels))
         distances = np.linspace(0.5, 60.0, 120)
-        observe = ObservationBuilder(config)
+        observe = ObservationLayout(config).encode
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
         for speed, style in ((6.0, "--"), (12.0, "-")):
             q = agent.q_values(np.stack([observe(probe_snapshot(config, speed, d)) for d in distances]))
@@ -84,7 +84,7 @@ def plot_q_values(out: Path, plots: Path) -> list[Path]:
 def plot_value_function(agent, config: dict, plots: Path, run_id: str) -> Path:
     distances = np.linspace(0.5, 80.0, 80)
     speeds = np.linspace(0.0, 13.9, 40)
-    observe = ObservationBuilder(config)
+    observe = ObservationLayout(config).encode
     grid = np.stack([observe(probe_snapshot(config, v, d)) for v in speeds for d in distances])
     values = agent.q_values(grid).max(axis=1).reshape(len(speeds), len(distances))
     fig, ax = plt.subplots(figsize=(6, 3.8))

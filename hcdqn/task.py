@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hcdqn.errors import ConfigError
-from hcdqn.interface import ObservationBuilder, Snapshot, action_space, observation_space
+from hcdqn.interface import ObservationLayout, Snapshot, action_space, observation_space
 from hcdqn.metrics import EpisodeMetrics
 from hcdqn.reward import SvoReward
 from hcdqn.risk import RiskParams
@@ -35,7 +35,7 @@ class CrossingTask:
         self.action_space = action_space(config)
         self.risk_params = RiskParams.from_config(config)
         self.dt = 1.0 / config["policy_frequency"]
-        self.observe = ObservationBuilder(config)
+        self.observe = ObservationLayout(config).encode
         self.svo_reward = SvoReward(config, self.risk_params, self.dt)
         self.previous: Snapshot | None = None
         self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)

@@ -18,7 +18,7 @@ from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
 from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
 from hcdqn.errors import ConfigError
-from hcdqn.interface import build_observation
+from hcdqn.interface import ObservationLayout
 from hcdqn.scenario import default_config
 from helpers import CROSSING, DONE, WAITING, ped, snapshot
 
@@ -173,7 +173,7 @@ def test_replay_buffer_ring_and_sampling():
 def test_qlearning_converges_on_a_tiny_mdp():
     """Two states; in state 0 action 1 pays 1 and ends; action 0 pays 0 and stays. Optimal: action 1."""
     agent = TabularQAgent(CONFIG, 2, QLearningConfig(learning_rate=0.5, gamma=0.9))
-    s0 = build_observation(snapshot([]), CONFIG)
+    s0 = ObservationLayout(CONFIG).encode(snapshot([]))
     rng = np.random.default_rng(0)
     for _ in range(200):
         a = int(rng.integers(2))
@@ -188,7 +188,7 @@ def test_qlearning_converges_on_a_tiny_mdp():
 def test_discretisation_separates_situations():
     agent = TabularQAgent(CONFIG, 6, QLearningConfig())
     states = {
-        agent.state(build_observation(snapshot([], speed=s, s=pos), CONFIG))
+        agent.state(ObservationLayout(CONFIG).encode(snapshot([], speed=s, s=pos)))
         for s in (0.0, 12.0)
         for pos in (20.0, 110.0)
     }
@@ -197,7 +197,7 @@ def test_discretisation_separates_situations():
 
 
 def obs_of(*peds, speed=10.0, s=100.0):
-    return build_observation(snapshot(list(peds), speed=speed, s=s), CONFIG)
+    return ObservationLayout(CONFIG).encode(snapshot(list(peds), speed=speed, s=s))
 
 
 def test_constant_rule_never_yields():

@@ -63,7 +63,7 @@ def test_large_critical_gap_waits_then_crosses_after_the_car():
         _, _, terminated, truncated, info = env.step(HOLD)
         u = env.unwrapped
         if u.road.pedestrians:
-            states.append(u.road.pedestrians[0].state)
+            states.append(u.road.pedestrians[0].person.phase)
             car_front.append(u.vehicle.position[0] + u.vehicle.LENGTH / 2)
         done = terminated or truncated
     assert info["success"] and not info["collision"]

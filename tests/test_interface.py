@@ -3,22 +3,21 @@ import math
 import numpy as np
 import pytest
 
-from hcdqn.interface import (
-    EGO_FEATURES,
-    PEDESTRIAN_FEATURES,
-    action_space,
-    build_observation,
-    describe_observation,
-    observation_space,
-)
+from hcdqn.interface import ObservationLayout, action_space, observation_space
 from hcdqn.scenario import resolve_config
 from helpers import CONFIG, DONE, WAITING, ped, snapshot
 
 K = CONFIG["observation"]["pedestrians"]
+LAYOUT = ObservationLayout(CONFIG)
+EGO_FEATURES, PEDESTRIAN_FEATURES = 4, 9
+
+
+def build_observation(snap, config):
+    return ObservationLayout(config).encode(snap)
 
 
 def slot(obs, i):
-    start = EGO_FEATURES + PEDESTRIAN_FEATURES * i
+    start = LAYOUT.index("present", i)
     return obs[start : start + PEDESTRIAN_FEATURES]
 
 
@@ -30,7 +29,7 @@ def test_spaces_shapes_and_bounds():
     assert action_space(resolve_config({"action": {"accelerations_mps2": "paper"}})).n == 2
     k8 = resolve_config({"observation": {"pedestrians": 8}})
     assert observation_space(k8).shape == (4 + 9 * 8,)
-    assert len(describe_observation(4)) == space.shape[0]
+    assert len(LAYOUT.names()) == space.shape[0]
 
 
 def test_pedestrian_straight_ahead_in_crosswalk():

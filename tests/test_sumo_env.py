@@ -198,7 +198,7 @@ def test_pedestrians_set_foot_on_the_zebra_only_where_the_car_can_stop(make):
                 if pid in on_zebra or pid not in u.sim.person.getIDList() or u.sim.person.getRoadID(pid) != ":C_c0":
                     continue
                 on_zebra.add(pid)
-                gap = p["line"] - u.s + speed / u.config["policy_frequency"]  # at the start of this policy step
+                gap = p.line_s - u.s + speed / u.config["policy_frequency"]  # at the start of this policy step
                 if gap > -u.ego_length and speed > 0.1:
                     entries += 1
                     assert gap >= stopping_distance(speed, safe_decel) - 0.5, (seed, pid, gap, speed)

@@ -1,23 +1,16 @@
 """Tabular Q-learning with the SVO reward (the seed paper's third method).
 
-Discretisation of the shared observation (bins configurable):
-  ego speed                  ``speed_bins`` equal bins over [0, speed_scale]
-  distance to the crosswalk  ``distance_bins`` equal bins of the near-edge distance over [-10, distance_scale] m
-  nearest pedestrian         its lateral offset (``lateral_bins`` over [-lateral_scale/2, lateral_scale/2]),
-                             its time to arrival (``tta_bins`` over [0, time_scale]) and its in-crosswalk flag,
-                             or one extra "no pedestrian" state
-The state index is the mixed-radix number of these bins. ``visits`` counts
-state-action visits.
+The table's states are ``hcdqn.discretiser.StateDiscretiser``'s (bins configurable);
+``visits`` counts state-action visits.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from hcdqn.interface import EGO_FEATURES
+from hcdqn.discretiser import StateDiscretiser
 from hcdqn.scenario import Field, validate_table
 
 
@@ -58,32 +51,15 @@ QLEARNING_SCHEMA = {
 class TabularQAgent:
     def __init__(self, config: dict, n_actions: int, cfg: QLearningConfig) -> None:
         self.cfg, self.n_actions = cfg, n_actions
-        obs = config["observation"]
-        self.speed_scale, self.d_scale = obs["speed_scale_mps"], obs["distance_scale_m"]
-        self.lat_scale, self.t_scale = obs["lateral_scale_m"], obs["time_scale_s"]
-        self.ped_states = cfg.lateral_bins * cfg.tta_bins * 2 + 1
-        self.n_states = cfg.speed_bins * cfg.distance_bins * self.ped_states
+        self.discretiser = StateDiscretiser(config, cfg.speed_bins, cfg.distance_bins, cfg.lateral_bins, cfg.tta_bins)
+        self.n_states = self.discretiser.n_states
         self.q = np.zeros((self.n_states, n_actions))
         self.visits = np.zeros((self.n_states, n_actions), dtype=np.int64)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
 
-    @staticmethod
-    def _bin(x: float, low: float, high: float, n: int) -> int:
-        return int(min(n - 1, max(0, math.floor((x - low) / (high - low) * n))))
-
     def state(self, obs: np.ndarray) -> int:
-        cfg = self.cfg
-        speed = self._bin(obs[0] * self.speed_scale, 0.0, self.speed_scale, cfg.speed_bins)
-        dist = self._bin(obs[2] * self.d_scale, -10.0, self.d_scale, cfg.distance_bins)
-        f = obs[EGO_FEATURES : EGO_FEATURES + 9]
-        if f[0] < 0.5:
-            ped = self.ped_states - 1
-        else:
-            lat = self._bin(f[2] * self.lat_scale, -self.lat_scale / 2, self.lat_scale / 2, cfg.lateral_bins)
-            tta = self._bin(f[8] * self.t_scale, 0.0, self.t_scale, cfg.tta_bins)
-            ped = (lat * cfg.tta_bins + tta) * 2 + int(f[7] > 0.5)
-        return (speed * cfg.distance_bins + dist) * self.ped_states + ped
+        return self.discretiser.state(obs)
 
     @property
     def epsilon(self) -> float:

@@ -15,6 +15,7 @@ Configure it like any highway-env env::
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -34,14 +35,7 @@ from highway_env.vehicle.objects import Obstacle, RoadObject
 
 from hcdqn.errors import ConfigError
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
-from hcdqn.pedestrian_model import (
-    HESITATION_TTA_S,
-    PedestrianSpec,
-    SceneOptions,
-    accepts_gap,
-    draw_pedestrians,
-    time_to_arrival,
-)
+from hcdqn.pedestrian_model import Approach, Pedestrian, PedestrianSpec, SceneOptions, draw_pedestrians
 from hcdqn.scenario import default_config, load_scenario, resolve_config, speed_limit_mps
 from hcdqn.task import CrossingTask
 
@@ -76,7 +70,7 @@ class RecordsPedestrianHits:
 
     def handle_collisions(self, other: RoadObject, dt: float = 0) -> None:
         super().handle_collisions(other, dt)
-        if isinstance(other, Pedestrian) and other.crashed and self not in other.hit_by:
+        if isinstance(other, PedestrianObject) and other.crashed and self not in other.hit_by:
             other.hit_by.append(self)
 
 
@@ -117,7 +111,7 @@ class OncomingVehicle(RecordsPedestrianHits, IDMVehicle):
         if self.crashed:
             return
         front = self.position[0] - self.LENGTH / 2  # drives toward -x
-        lines = [p.position[0] for p in self.road.pedestrians if p.state == CROSSING and not p.crashed]
+        lines = [p.position[0] for p in self.road.pedestrians if p.person.phase == CROSSING and not p.crashed]
         gaps = [front - x for x in lines if 0.0 < front - x < self.YIELD_LOOKAHEAD_M]
         if gaps:
             obstacle = Obstacle(self.road, [front - min(gaps), self.position[1]], math.pi)
@@ -126,8 +120,10 @@ class OncomingVehicle(RecordsPedestrianHits, IDMVehicle):
             )
 
 
-class Pedestrian(RoadObject):
-    """A pedestrian: waits at the curb, accepts a gap, may hesitate, crosses, leaves."""
+class PedestrianObject(RoadObject):
+    """A pedestrian on the road: ``hcdqn.pedestrian_model.Pedestrian`` decides, this object moves.
+
+    It starts walking in the simulation step in which it steps off."""
 
     LENGTH = 0.5
     WIDTH = 0.5
@@ -136,46 +132,37 @@ class Pedestrian(RoadObject):
         heading = math.pi / 2 if y_end > y_start else -math.pi / 2
         super().__init__(road, [spec.crossing_s, y_start], heading=heading, speed=0.0)
         self.spec = spec
+        self.person = Pedestrian(spec)
         self.y_end = y_end
-        self.state = WAITING
-        self.wait_time_s = 0.0
-        self.hesitation_left = spec.hesitation_s
         self.solid = True
         self.hit_by: list[Vehicle] = []
 
     def step(self, dt: float, ego: EgoVehicle, config: dict) -> None:
-        gap = self.spec.crossing_s - (ego.position[0] + ego.LENGTH / 2)
-        if self.state == WAITING:
-            if accepts_gap(self.spec, gap, ego.speed, ego.LENGTH, config) and self.accepts_oncoming_gaps(config):
-                self.state = CROSSING
-            else:
-                self.wait_time_s += dt
+        person = self.person
+        if person.phase == WAITING:
+            cars = itertools.chain([self.approach_of(ego)], (self.approach_of(v) for v in self.road.oncoming_vehicles()))
+            if not person.consider_crossing(dt, cars, config):
                 return
-        if self.state == DONE:  # walks away along the sidewalk
+        if person.phase == DONE:  # walks away along the sidewalk
             self.position[0] += self.speed * math.cos(self.heading) * dt
             return
-        self.speed = self.spec.speed_mps
-        if self.hesitation_left > 0 and time_to_arrival(gap, ego.speed) < HESITATION_TTA_S:
-            self.hesitation_left -= dt
-            self.speed = 0.0
+        self.speed = person.walking_speed(dt, self.approach_of(ego))
         direction = 1.0 if self.y_end > self.position[1] else -1.0
         self.position[1] += direction * self.speed * dt
         if (self.y_end - self.position[1]) * direction <= 0.0:
             self.position[1] = self.y_end
-            self.state = DONE
+            person.reach_far_curb()
             self.heading = 0.0 if self.spec.exit_dir > 0 else math.pi
         self.lane_index = self.road.lane_at(self.position[1])
 
-    def accepts_oncoming_gaps(self, config: dict) -> bool:
-        """The same gap rule for every car in the opposite lane (front at its -x end)."""
-        return all(
-            accepts_gap(self.spec, v.position[0] - v.LENGTH / 2 - self.spec.crossing_s, v.speed, v.LENGTH, config)
-            for v in self.road.vehicles
-            if isinstance(v, OncomingVehicle) and not v.crashed
-        )
+    def approach_of(self, vehicle: Vehicle) -> Approach:
+        """`vehicle` as this pedestrian sees it: the ego drives +x, oncoming cars -x."""
+        line, half = self.spec.crossing_s, vehicle.LENGTH / 2
+        gap = line - (vehicle.position[0] + half) if isinstance(vehicle, EgoVehicle) else vehicle.position[0] - half - line
+        return Approach(gap, vehicle.speed, vehicle.LENGTH)
 
     def handle_collisions(self, other: RoadObject, dt: float = 0) -> None:
-        if not isinstance(other, Pedestrian):
+        if not isinstance(other, PedestrianObject):
             super().handle_collisions(other, dt)
 
 
@@ -187,7 +174,7 @@ class CrosswalkRoad(Road):
         self.config = config
         self.lane_width = config["road"]["lane_width_m"]
         self.pending = sorted(specs, key=lambda s: (s.arrival_s, s.id))
-        self.pedestrians: list[Pedestrian] = []
+        self.pedestrians: list[PedestrianObject] = []
         self.bystander_collisions = 0  # pedestrians hit by a car other than the ego
         self.time = 0.0
 
@@ -205,14 +192,17 @@ class CrosswalkRoad(Road):
             spec = self.pending.pop(0)
             right, left = self.curbs()
             start, end = (right, left) if spec.side > 0 else (left, right)
-            ped = Pedestrian(self, spec, start, end)
+            ped = PedestrianObject(self, spec, start, end)
             self.pedestrians.append(ped)
             self.objects.append(ped)
+
+    def oncoming_vehicles(self) -> list[OncomingVehicle]:
+        return [v for v in self.vehicles if isinstance(v, OncomingVehicle) and not v.crashed]
 
     def neighbour_vehicles(self, vehicle, lane_index=None):
         """highway-env's car following, over vehicles only: a pedestrian on the sidewalk is within
         ``on_lane``'s margin of the outer lane; drivers yield to crossing pedestrians explicitly."""
-        objects, self.objects = self.objects, [o for o in self.objects if not isinstance(o, Pedestrian)]
+        objects, self.objects = self.objects, [o for o in self.objects if not isinstance(o, PedestrianObject)]
         try:
             return super().neighbour_vehicles(vehicle, lane_index)
         finally:
@@ -271,7 +261,7 @@ class CrosswalkViewer(EnvViewer):
         RoadGraphics.display(env.road, surface)
         draw_crosswalk(env, surface)
         for obj in env.road.objects:
-            if not isinstance(obj, Pedestrian):
+            if not isinstance(obj, PedestrianObject):
                 RoadObjectGraphics.display(obj, surface, offscreen=self.offscreen)
         RoadGraphics.display_traffic(env.road, surface, env.config["simulation_frequency"], self.offscreen)
         for ped in env.road.pedestrians:
@@ -387,8 +377,8 @@ class CrosswalkEnv(AbstractEnv):
                 v_lon=p.speed * math.cos(p.heading),
                 v_lat=-p.speed * math.sin(p.heading),
                 heading_rel=-p.heading - ego.heading,
-                state=p.state,
-                wait_time_s=p.wait_time_s,
+                state=p.person.phase,
+                wait_time_s=p.person.wait_time_s,
             )
             for p in self.road.pedestrians
         ]

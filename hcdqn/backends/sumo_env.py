@@ -10,13 +10,14 @@ a walking stage over the crossing. Mapping onto SUMO:
 
 * walking speed           -> ``person.setSpeed`` (the person's maximum walking speed)
 * critical gap, safe step-off -> hcdqn ends the waiting stage (``person.removeStage``) when
-                             ``accepts_gap`` says so, as on the highway backend, but judged for
+                             ``Pedestrian.consider_crossing`` says so, as on the highway backend, but judged for
                              the moment the pedestrian reaches the crossing: from its curb point
                              a SUMO pedestrian first walks through the walking area (about 2 m,
                              1.5 s), so the car's gap is taken as it will be then, at its current
                              speed. Without this, pedestrians stepped onto the zebra 1.5 s after
                              their decision, in front of cars that could no longer stop.
-* hesitation              -> the person's speed is set to 0.05 m/s for its hesitation time
+* hesitation              -> the person's speed is set to 0.05 m/s for its hesitation time, from the
+                             step after it steps off (SUMO starts the walk in its own step)
 * the native driver's ``jmCrossingGap`` (1 m) is how close a pedestrian may be before
   SUMO's own driver (``driver = "native"``) drives over the crossing.
 Jaywalkers are not supported (SUMO pedestrians cross on crossings only).
@@ -33,15 +34,16 @@ import os
 import shutil
 import weakref
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 from hcdqn.errors import ConfigError, require_extra
-from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
+from hcdqn.interface import DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.path import RoutePath
-from hcdqn.pedestrian_model import HESITATION_TTA_S, SceneOptions, accepts_gap, draw_pedestrians, time_to_arrival
+from hcdqn.pedestrian_model import Approach, Pedestrian, SceneOptions, draw_pedestrians
 from hcdqn.scenario import load_scenario, resolve_config, speed_limit_mps
 from hcdqn.task import CrossingTask
 
@@ -55,7 +57,6 @@ BACKGROUND_ROUTES = {
     "intersection": [["EC", "CW"], ["NC", "CS"], ["SC", "CN"], ["EC", "CS"], ["NC", "CE"], ["SC", "CW"]],
 }
 EGO_ID, EGO_TYPE, EGO_ROUTE = "ego", "hcdqn_ego", "hcdqn_ego_route"
-IGNORE_FOE_PROB = {"cautious": 0.0, "average": 0.0, "distracted": 0.5}
 HESITATION_SPEED = 0.05
 ARRIVAL_OFFSET_M = 15.0  # pedestrians walk on this far along the far sidewalk
 
@@ -77,6 +78,35 @@ def network_file(net: str) -> Path:
         names = ", ".join(sorted(p.name for p in NET_DIR.iterdir() if p.is_dir()))
         raise ConfigError(f"sumo.net = {net!r}: network file {path} not found; allowed: one of {names} or a .net.xml path")
     return path
+
+
+@dataclass(frozen=True, slots=True)
+class RouteCrossing:
+    """A pedestrian crossing on the ego's route."""
+
+    edge: str  # SUMO's crossing edge, ":<node>_c<i>"
+    near: float  # its edges along the route [m]
+    far: float
+    centre: float
+    route_side: str  # the crossed edge that is on the ego's route; pedestrians start at either end
+    other_side: str
+    ends: tuple  # the two ends (x, y) of its centre line
+
+    @property
+    def node(self) -> str:
+        return self.edge[1 : self.edge.rindex("_c")]
+
+
+@dataclass(slots=True)
+class SumoPedestrian:
+    """A SUMO person and its decisions."""
+
+    person: Pedestrian
+    line_s: float  # its crossing line along the route [m]
+    goal_edge: str
+    curb_frame: tuple  # its curb point in the route frame: (s, lateral, segment)
+    walk_in_s: float  # from its curb point to the crossing [s]
+    slowed: bool = False  # walking at HESITATION_SPEED
 
 
 class NetworkFile:
@@ -234,24 +264,24 @@ class SumoEnv(gym.Env):
             points.extend(shape if not points else shape[1:] if np.allclose(points[-1], shape[0]) else shape)
         self.path = RoutePath(points)
         self.route_length = sum(lane.getLength(x) for x in lanes)
-        self.crossings = []  # (crossing edge, near, far, centre s, edge on the ego's right, other edge)
-        self.crossing_ends = {}  # crossing edge -> the two ends of its centre line (x, y)
+        self.crossings: list[RouteCrossing] = []
         for edge in sim.edge.getIDList():
             if not edge.startswith(":") or "_c" not in edge:
                 continue
             shape = lane.getShape(f"{edge}_0")
-            self.crossing_ends[edge] = (shape[0], shape[-1])
             mid = np.mean(np.asarray(shape), axis=0)
             s, lateral, _ = self.path.project(*mid)
             if abs(lateral) > 3.0 or not 0 < s < self.route_length:
                 continue
             width = lane.getWidth(f"{edge}_0")
             crossed = self.crossed_edges[edge]
-            right = next((e for e in crossed if e in self.route_edges), crossed[0])
-            other = next(e for e in crossed if e != right)
-            self.crossings.append((edge, s - width / 2, s + width / 2, s, right, other))
-        self.crossings.sort(key=lambda c: c[1])
-        self.zones = [(near, far) for _, near, far, *_ in self.crossings]
+            route_side = next((e for e in crossed if e in self.route_edges), crossed[0])
+            other_side = next(e for e in crossed if e != route_side)
+            self.crossings.append(
+                RouteCrossing(edge, s - width / 2, s + width / 2, s, route_side, other_side, (shape[0], shape[-1]))
+            )
+        self.crossings.sort(key=lambda c: c.near)
+        self.zones = [(c.near, c.far) for c in self.crossings]
         if not self.crossings:
             raise ConfigError(f"sumo.net = {self.config['sumo']['net']!r}: no crossing lies on the ego's route {self.route_edges}")
 
@@ -282,35 +312,25 @@ class SumoEnv(gym.Env):
 
     def _add_pedestrians(self, specs) -> None:
         sim = self.sim
-        self.peds = {}
+        self.peds: dict[str, SumoPedestrian] = {}
         for spec in specs:
             crossing = self.crossings[int(self._aux_rng.integers(len(self.crossings)))]
-            _, near, far, centre, right, other = crossing
-            start, goal = (right, other) if spec.side > 0 else (other, right)
-            node = self._crossing_node(crossing[0])
-            start_pos = self._near_node_pos(start, node, 0.1)
-            goal_pos = self._near_node_pos(goal, node, ARRIVAL_OFFSET_M)
+            start, goal = (crossing.route_side, crossing.other_side) if spec.side > 0 else (crossing.other_side, crossing.route_side)
+            start_pos = self._near_node_pos(start, crossing.node, 0.1)
+            goal_pos = self._near_node_pos(goal, crossing.node, ARRIVAL_OFFSET_M)
             pid = spec.id
-            curb, ends = sim.simulation.convert2D(start, start_pos, 0), self.crossing_ends[crossing[0]]
+            curb = sim.simulation.convert2D(start, start_pos, 0)
             sim.person.add(pid, start, pos=start_pos, depart=self.t0 + spec.arrival_s)
             sim.person.appendWaitingStage(pid, 1e5, description="curb")
             sim.person.appendWalkingStage(pid, [start, goal], arrivalPos=goal_pos)
             sim.person.setSpeed(pid, spec.speed_mps)
-            self.peds[pid] = {
-                "spec": spec,
-                "line": centre,
-                "state": WAITING,
-                "wait": 0.0,
-                "hesitation": spec.hesitation_s,
-                "slowed": False,
-                "goal": goal,
-                "start": start,
-                "curb_frame": self.path.project(*curb),  # (s, lateral, segment)
-                "walk_in_s": min(math.dist(curb, end) for end in ends) / spec.speed_mps,  # curb to the crossing
-            }
-
-    def _crossing_node(self, crossing: str) -> str:
-        return crossing[1 : crossing.rindex("_c")]
+            self.peds[pid] = SumoPedestrian(
+                person=Pedestrian(spec),
+                line_s=crossing.centre,
+                goal_edge=goal,
+                curb_frame=self.path.project(*curb),
+                walk_in_s=min(math.dist(curb, end) for end in crossing.ends) / spec.speed_mps,
+            )
 
     def _near_node_pos(self, edge: str, node: str, offset: float) -> float:
         length = self.sim.lane.getLength(f"{edge}_0")
@@ -402,33 +422,32 @@ class SumoEnv(gym.Env):
         return self.collided
 
     def _update_pedestrians(self, dt: float) -> None:
-        person, now = self.sim.person, self.time
+        sim_person, now = self.sim.person, self.time
         present = None  # SUMO's person ids, read once someone needs them
-        for pid, p in self.peds.items():
-            state = p["state"]
-            if state == DONE or (state == WAITING and now < p["spec"].arrival_s - 1e-9):
+        for pid, ped in self.peds.items():
+            person = ped.person
+            if person.phase == DONE or (person.phase == WAITING and now < person.spec.arrival_s - 1e-9):
                 continue
             if present is None:
-                present = person.getIDList()
-            gap = p["line"] - self.s
-            if state == WAITING:
-                gap_at_entry = gap - self.speed * p["walk_in_s"]  # the car's gap when the pedestrian reaches the crossing
-                if pid in present and accepts_gap(p["spec"], gap_at_entry, self.speed, self.ego_length, self.config):
-                    person.removeStage(pid, 0)
-                    p["state"] = CROSSING
-                else:
-                    p["wait"] += dt
+                present = sim_person.getIDList()
+            gap = ped.line_s - self.s
+            if person.phase == WAITING:
+                if pid not in present:
+                    person.keep_waiting(dt)  # SUMO inserts it a step after its arrival
+                    continue
+                # the car's gap as it will be when the pedestrian reaches the crossing
+                entry = Approach(gap - self.speed * ped.walk_in_s, self.speed, self.ego_length)
+                if person.consider_crossing(dt, [entry], self.config):
+                    sim_person.removeStage(pid, 0)
                 continue
             if pid not in present:
                 continue
-            hesitating = p["hesitation"] > 0 and time_to_arrival(gap, self.speed) < HESITATION_TTA_S
-            if hesitating:
-                p["hesitation"] -= dt
-            if hesitating != p["slowed"]:
-                person.setSpeed(pid, HESITATION_SPEED if hesitating else p["spec"].speed_mps)
-                p["slowed"] = hesitating
-            if person.getRoadID(pid) == p["goal"]:
-                p["state"] = DONE
+            hesitating = person.walking_speed(dt, Approach(gap, self.speed, self.ego_length)) == 0.0
+            if hesitating != ped.slowed:
+                sim_person.setSpeed(pid, HESITATION_SPEED if hesitating else person.spec.speed_mps)
+                ped.slowed = hesitating
+            if sim_person.getRoadID(pid) == ped.goal_edge:
+                person.reach_far_curb()
 
     def read_snapshot(self) -> Snapshot:
         person, path = self.sim.person, self.path
@@ -436,12 +455,12 @@ class SumoEnv(gym.Env):
         time_s = self.time
         ego_heading = path.heading(path.segment_at(self.s))
         pedestrians = []
-        for pid, p in self.peds.items():
-            state = p["state"]
+        for pid, ped in self.peds.items():
+            state = ped.person.phase
             if state == WAITING:
-                if time_s < p["spec"].arrival_s - 1e-9:
+                if time_s < ped.person.spec.arrival_s - 1e-9:
                     continue  # not arrived; it stands at its curb from its arrival (SUMO inserts it a step later)
-                s, lateral, seg = p["curb_frame"]
+                s, lateral, seg = ped.curb_frame
                 speed, heading = 0.0, path.heading(seg) + (math.pi / 2 if lateral < 0 else -math.pi / 2)  # faces the road
             elif pid in present:
                 s, lateral, seg = path.project(*person.getPosition(pid))
@@ -451,7 +470,7 @@ class SumoEnv(gym.Env):
                 continue
             v_lon, v_lat = path.to_frame(seg, speed * math.cos(heading), speed * math.sin(heading))
             pedestrians.append(
-                PedestrianState(pid, s - self.s, lateral, v_lon, v_lat, _wrap(heading - ego_heading), state, p["wait"])
+                PedestrianState(pid, s - self.s, lateral, v_lon, v_lat, _wrap(heading - ego_heading), state, ped.person.wait_time_s)
             )
         cfg = self.config["ego"]
         return Snapshot(

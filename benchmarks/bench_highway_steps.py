@@ -12,7 +12,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch
-from highway_env.envs.common.observation import ObservationType, observation_factory
+from highway_env.envs.common.observation import observation_factory
 
 import hcdqn  # noqa: F401
 from hcdqn.backends.highway_crosswalk import CrosswalkEnv
@@ -24,19 +24,9 @@ class StockKinematicsCrosswalk(CrosswalkEnv):
     def define_spaces(self) -> None:
         super().define_spaces()
         k = self.config["observation"]["pedestrians"]
-        stock = observation_factory(self, {"type": "Kinematics", "vehicles_count": 1 + k, "see_behind": True})
-        env = self
-
-        class SnapshotAndKinematics(ObservationType):
-            def space(self):
-                return stock.space()
-
-            def observe(self):
-                env.last_snapshot = env.read_snapshot()  # the reward and metrics still need the snapshot
-                return stock.observe()
-
-        self.observation_type = SnapshotAndKinematics(self)
-        self.observation_space = stock.space()
+        # the reward and metrics still read the env's snapshot, taken at the end of each step
+        self.observation_type = observation_factory(self, {"type": "Kinematics", "vehicles_count": 1 + k, "see_behind": True})
+        self.observation_space = self.observation_type.space()
 
 
 def steps_per_second(env: gym.Env, steps: int, seed: int = 0) -> float:

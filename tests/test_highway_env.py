@@ -212,3 +212,35 @@ def test_video_helper_needs_rgb_array(tmp_path):
         done = terminated or truncated
     env.close()
     assert len(list(tmp_path.glob("*.mp4"))) == 1
+
+
+def test_hooks_are_pure_reads_of_highway_envs_own_step():
+    """AbstractEnv.step runs _simulate, then the hooks; called again, in any order, they give
+    what step returned: the scene is read once per step, and no hook changes it."""
+    env = gym.make("crosswalk-v0", config={"pedestrians": {"count": [3, 3]}}).unwrapped
+    obs, info = env.reset(seed=3)
+    for hook in (env._is_truncated, env._is_terminated, lambda: env._reward(HOLD)):
+        hook()
+    assert np.array_equal(env.observation_type.observe(), obs) and env._info(obs) == info
+    done, steps = False, 0
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(HOLD)
+        again = (env._is_truncated(), env._info(obs, HOLD), env._is_terminated(), env._reward(HOLD))
+        assert again == (truncated, info, terminated, reward)
+        assert np.array_equal(env.observation_type.observe(), obs)
+        done, steps = terminated or truncated, steps + 1
+    assert steps > 10 and "metrics" in info
+
+
+def test_default_config_extends_highway_envs():
+    from highway_env.envs.common.abstract import AbstractEnv
+
+    from hcdqn.backends.highway_crosswalk import CrosswalkEnv
+    from hcdqn.scenario import SCHEMA
+
+    ours, theirs = CrosswalkEnv.default_config(), AbstractEnv.default_config()
+    assert set(theirs) <= set(ours)  # every highway-env key is kept
+    assert ours["observation"]["pedestrians"] == 4 and ours["policy_frequency"] == 5  # hcdqn's sections replace its
+    assert {k: ours[k] for k in theirs if k not in SCHEMA and k not in ("screen_width", "screen_height", "scaling")} == {
+        k: v for k, v in theirs.items() if k not in SCHEMA and k not in ("screen_width", "screen_height", "scaling")
+    }

@@ -36,8 +36,8 @@ from highway_env.vehicle.objects import Obstacle, RoadObject
 from hcdqn.errors import ConfigError
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.pedestrian_model import Approach, Pedestrian, PedestrianSpec, SceneOptions, draw_pedestrians
-from hcdqn.scenario import default_config, load_scenario, resolve_config, speed_limit_mps
-from hcdqn.task import CrossingTask
+from hcdqn.scenario import SCHEMA, default_config, load_scenario, resolve_config, speed_limit_mps
+from hcdqn.task import CrossingTask, Outcome
 
 CURB_OFFSET_M = 0.6  # where pedestrians wait, beyond the curb
 SIDEWALK_M = 2.5
@@ -48,20 +48,7 @@ PEDESTRIAN_COLOR = (255, 140, 0)
 ZEBRA_COLOR = (255, 255, 255)
 SIDEWALK_COLOR = (150, 150, 150)
 
-# highway-env keys the crosswalk keeps, for rendering and its viewer
-HIGHWAY_KEYS = {
-    "screen_width": 800,
-    "screen_height": 200,
-    "centering_position": [0.3, 0.5],
-    "scaling": 5.0,
-    "show_trajectories": False,
-    "render_agent": True,
-    "offscreen_rendering": None,
-    "manual_control": False,
-    "real_time_rendering": False,
-    "neighbour_vehicles_connected_lanes": False,
-    "other_vehicles_type": "highway_env.vehicle.behavior.IDMVehicle",
-}
+VIEWER_DEFAULTS = {"screen_width": 800, "screen_height": 200, "scaling": 5.0}  # a wider window for the long road
 SUMO_DEFAULTS = default_config()["sumo"]  # the schema's sumo section, which this env refuses to change
 
 
@@ -223,13 +210,12 @@ class CrosswalkRoad(Road):
 
 
 class SnapshotObservation(ObservationType):
-    """The shared interface's observation, built from a snapshot of the scene."""
+    """The shared interface's observation of the scene's snapshot."""
 
     def space(self) -> spaces.Space:
         return self.env.task.observation_space
 
     def observe(self) -> np.ndarray:
-        self.env.last_snapshot = self.env.read_snapshot()
         return self.env.task.observe(self.env.last_snapshot)
 
 
@@ -251,26 +237,21 @@ class LongitudinalAction(ActionType):
 
 
 class CrosswalkViewer(EnvViewer):
-    """highway-env's viewer, plus sidewalks, the zebra stripes and the pedestrians."""
+    """highway-env's viewer, with the sidewalks, the zebra stripes and the pedestrians drawn over
+    its frame and the cars drawn again on top. It extends ``display`` (whatever its signature)."""
 
-    def display(self) -> None:
+    def display(self, *args, **kwargs) -> None:
+        super().display(*args, **kwargs)
         if not self.enabled:
             return
         env, surface = self.env, self.sim_surface
-        surface.move_display_window_to(self.window_position())
-        RoadGraphics.display(env.road, surface)
         draw_crosswalk(env, surface)
-        for obj in env.road.objects:
-            if not isinstance(obj, PedestrianObject):
-                RoadObjectGraphics.display(obj, surface, offscreen=self.offscreen)
-        RoadGraphics.display_traffic(env.road, surface, env.config["simulation_frequency"], self.offscreen)
         for ped in env.road.pedestrians:
             color = RoadObjectGraphics.RED if ped.crashed else PEDESTRIAN_COLOR
             pygame.draw.circle(surface, color, surface.vec2pix(ped.position), max(3, surface.pix(0.6)))
+        RoadGraphics.display_traffic(env.road, surface, env.config["simulation_frequency"], self.offscreen)
         if not self.offscreen:
             self.screen.blit(surface, (0, 0))
-            if env.config["real_time_rendering"]:
-                self.clock.tick(env.config["simulation_frequency"])
             pygame.display.flip()
 
 
@@ -289,7 +270,13 @@ def draw_crosswalk(env: CrosswalkEnv, surface) -> None:
 
 
 class CrosswalkEnv(AbstractEnv):
-    """The crosswalk scenario. ``config`` follows ``hcdqn.scenario.SCHEMA`` plus highway-env's rendering keys."""
+    """The crosswalk scenario. ``config`` is highway-env's (rendering keys) plus ``hcdqn.scenario.SCHEMA``.
+
+    highway-env's hooks are pure reads: ``AbstractEnv.reset`` calls ``_reset``, then ``observe``
+    and ``_info``; ``AbstractEnv.step`` calls ``_simulate``, then ``observe``, ``_reward``,
+    ``_is_terminated``, ``_is_truncated`` and ``_info``. The scene is read once, at the end of
+    ``_reset`` and of ``_simulate``, into ``last_snapshot`` and the task's outcome, and every hook
+    only looks them up, in any order and as often as it is called."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
@@ -298,25 +285,47 @@ class CrosswalkEnv(AbstractEnv):
             allowed = ", ".join(repr(m) for m in (None, *self.metadata["render_modes"]))
             raise ConfigError(f"render_mode = {render_mode!r} is invalid; allowed: one of {allowed}")
         if scenario is not None:  # the scenario file first, then `config` over it
-            config = load_scenario(scenario, config, extra_keys=HIGHWAY_KEYS)
+            config = load_scenario(scenario, config, extra_keys=self.highway_keys())
         self._scene_options = SceneOptions()
         self.task: CrossingTask | None = None
         self.last_snapshot: Snapshot | None = None
-        self._outcome = None
+        self._outcome: Outcome | None = None  # of the last step; None after a reset
+        self._reset_info: dict = {}
         super().__init__(config, render_mode)
 
     @classmethod
     def default_config(cls) -> dict:
-        return resolve_config(extra_keys=HIGHWAY_KEYS)
+        """highway-env's defaults, with hcdqn's scenario sections over them (they replace its
+        observation and action types, and its simulation and policy frequencies)."""
+        config = super().default_config()
+        config.update(VIEWER_DEFAULTS)
+        config.update(default_config())
+        return config
 
-    def configure(self, config: dict | None) -> None:
-        self.config = resolve_config(config, base=self.config, extra_keys=HIGHWAY_KEYS)
-        if self.config["sumo"] != SUMO_DEFAULTS:
-            key = next(k for k in SUMO_DEFAULTS if self.config["sumo"][k] != SUMO_DEFAULTS[k])
+    @classmethod
+    def highway_keys(cls) -> dict:
+        """The keys highway-env reads (rendering, viewer), with their defaults: accepted as they are."""
+        return {k: v for k, v in cls.default_config().items() if k not in SCHEMA}
+
+    @classmethod
+    def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
+        """The env's config for these arguments, checked, without building a scene."""
+        if scenario is not None:
+            config = load_scenario(scenario, config, extra_keys=cls.highway_keys())
+        return cls._checked(resolve_config(config, base=cls.default_config(), extra_keys=cls.highway_keys()))
+
+    @staticmethod
+    def _checked(config: dict) -> dict:
+        if config["sumo"] != SUMO_DEFAULTS:
+            key = next(k for k in SUMO_DEFAULTS if config["sumo"][k] != SUMO_DEFAULTS[k])
             raise ConfigError(
-                f"sumo.{key} = {self.config['sumo'][key]!r} is invalid for crosswalk-v0; allowed: {SUMO_DEFAULTS[key]!r} "
+                f"sumo.{key} = {config['sumo'][key]!r} is invalid for crosswalk-v0; allowed: {SUMO_DEFAULTS[key]!r} "
                 "(sumo keys apply to SUMO envs only)"
             )
+        return config
+
+    def configure(self, config: dict | None) -> None:
+        self.config = self._checked(resolve_config(config, base=self.config, extra_keys=self.highway_keys()))
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"
         self.task = CrossingTask(self.config)
@@ -330,7 +339,6 @@ class CrosswalkEnv(AbstractEnv):
     # -- scene ---------------------------------------------------------------
     def _reset(self) -> None:
         self.task = CrossingTask(self.config)
-        self._outcome = None
         cfg = self.config
         w, length = cfg["road"]["lane_width_m"], cfg["road"]["length_m"]
         v_max = speed_limit_mps(cfg)
@@ -352,6 +360,13 @@ class CrosswalkEnv(AbstractEnv):
         self.vehicle = ego
         self._add_oncoming_traffic(cfg["traffic"]["oncoming_vehicles"], length, v_max)
         self.road.spawn_arrivals()
+        self.last_snapshot = self.read_snapshot()
+        self._reset_info, self._outcome = self.task.begin(self.last_snapshot), None
+
+    def _simulate(self, action=None) -> None:
+        super()._simulate(action)
+        self.last_snapshot = self.read_snapshot()
+        self._outcome = self.task.transition(self.last_snapshot)
 
     def _add_oncoming_traffic(self, count: int, length: float, v_max: float) -> None:
         if count == 0:
@@ -393,25 +408,23 @@ class CrosswalkEnv(AbstractEnv):
             bystander_collisions=self.road.bystander_collisions,
         )
 
-    # -- highway-env hooks ----------------------------------------------------
+    # -- highway-env hooks: reads of the last snapshot and outcome ---------------
     def _reward(self, action) -> float:
-        self._outcome = self.task.transition(self.last_snapshot)
-        return self._outcome.reward
+        return self._outcome.reward if self._outcome else 0.0
 
     def _rewards(self, action) -> dict[str, float]:
-        info = self._outcome.info if self._outcome else {"r_ego": 0.0, "r_ped": 0.0}
+        info = self._outcome.info if self._outcome else self._reset_info
         return {"r_ego": info["r_ego"], "r_ped": info["r_ped"]}
 
     def _is_terminated(self) -> bool:
-        return self._outcome.terminated
+        return bool(self._outcome and self._outcome.terminated)
 
     def _is_truncated(self) -> bool:
-        return self._outcome.truncated
+        return bool(self._outcome and self._outcome.truncated)
 
     def _info(self, obs, action=None) -> dict:
-        info = self.task.begin(self.last_snapshot) if self._outcome is None else self._outcome.info
-        info["crashed"] = bool(self.vehicle.crashed)
-        return info
+        info = self._outcome.info if self._outcome else self._reset_info
+        return {**info, "crashed": bool(self.vehicle.crashed)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: ``config`` (as highway-env), ``pedestrians`` (PedestrianSpecs or dicts, replacing the

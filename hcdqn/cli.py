@@ -107,16 +107,9 @@ def _envs(args) -> list[str]:
     return _list(args.env or "crosswalk-v0")
 
 
-def _scenario_overrides(path: str | None) -> dict:
-    if path is None:
-        return {}
-    from hcdqn.scenario import scenario_overrides
-
-    return scenario_overrides(path)
-
-
 def _spec_from_flags(args, name: str):
     from hcdqn.experiment import ExperimentSpec
+    from hcdqn.scenario import scenario_overrides
 
     return ExperimentSpec(
         name=name,
@@ -126,7 +119,7 @@ def _spec_from_flags(args, name: str):
         seeds=_ints(args.seeds, "--seeds"),
         train_steps=args.steps,
         eval_episodes=args.episodes,
-        scenario=_scenario_overrides(args.scenario),
+        scenario=scenario_overrides(args.scenario) if args.scenario else {},
     ).validate()
 
 

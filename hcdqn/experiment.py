@@ -26,8 +26,11 @@ import pandas as pd
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, best_checkpoint, make_vector_env, train
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
 from hcdqn.agents.rules import RULES
+from hcdqn.agents.training import EpisodeLog
+from hcdqn.discretiser import StateDiscretiser
 from hcdqn.errors import ConfigError
-from hcdqn.registration import BACKENDS, ENV_IDS
+from hcdqn.interface import action_space, observation_space
+from hcdqn.registration import BACKENDS, ENV_IDS, env_class
 from hcdqn.results import (
     EPISODE_COLUMNS,
     FAILED_COLUMNS,
@@ -42,6 +45,7 @@ from hcdqn.results import (
     write_summary,
 )
 from hcdqn.scenario import SCHEMA, load_toml, parse_svo, resolve_config
+from hcdqn.task import CrossingEnv
 from hcdqn.video import record_video
 
 AGENTS = ("dqn", "qlearning", "constant", "ttc", "yield", "native")
@@ -70,6 +74,16 @@ class Cell:
     @property
     def run_id(self) -> str:
         return f"{self.env_id}__{self.label}__svo{self.svo_deg:g}__seed{self.seed}"
+
+    def label_on(self, env_id: str) -> str:
+        """The agent column of its episodes on `env_id`: ``dqn<-crosswalk-v0`` where it was trained elsewhere."""
+        return self.label if env_id == self.env_id else f"{self.label}<-{self.env_id}"
+
+    def episode_rows(self, env_id: str, results: list[dict], run_id: str | None = None) -> list[dict]:
+        """``episodes.csv`` rows of its evaluation on `env_id`, one per metrics dict."""
+        head = {"run_id": run_id or self.run_id, "env_id": env_id, "backend": BACKENDS[env_id], "agent": self.label_on(env_id),
+                "svo_deg": self.svo_deg, "seed": self.seed}  # fmt: skip
+        return [{**head, "episode": i, **metrics} for i, metrics in enumerate(results)]
 
 
 @dataclass
@@ -152,7 +166,7 @@ class ExperimentSpec:
             DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
-            make_env(env_id, env_config(env_id, self.scenario, 0.0)).close()  # every config error, up front
+            resolved_env_config(env_id, env_config(env_id, self.scenario, 0.0))  # every config error, up front
         for cell in self.expand():
             if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
                 raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
@@ -249,9 +263,25 @@ def task_config(resolved: dict) -> dict:
     return {k: resolved[k] for k in TASK_SECTIONS if k in resolved and k in SCHEMA}
 
 
+def _with_driver(config: dict, native: bool) -> dict:
+    return {**config, "sumo": {**config.get("sumo", {}), "driver": "native"}} if native else config
+
+
+def resolved_env_config(env_id: str, config: dict, native: bool = False) -> dict:
+    """The config of `env_id` made with `config`, checked, without building the env."""
+    return env_class(env_id).resolved_config(_with_driver(config, native))
+
+
+def crossing_env(env: gym.Env) -> CrossingEnv:
+    """`env`'s hcdqn env, through its wrappers."""
+    inner = env.unwrapped
+    if not isinstance(inner, CrossingEnv):
+        raise TypeError(f"{type(inner).__name__} is not an hcdqn env (it lacks config, task, last_snapshot or resolved_config)")
+    return inner
+
+
 def make_env(env_id: str, config: dict, native: bool = False, render_mode: str | None = None) -> gym.Env:
-    if native:
-        config = {**config, "sumo": {**config.get("sumo", {}), "driver": "native"}}
+    config = _with_driver(config, native)
     if render_mode is None:
         return gym.make(env_id, config=config)
     if BACKENDS[env_id] != "highway":
@@ -276,7 +306,7 @@ def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None,
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         if trajectory is not None:  # one row per pedestrian (or one without) per policy step
-            snap = env.unwrapped.last_snapshot
+            snap = crossing_env(env).last_snapshot
             ego = {"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed}
             rows = [{**ego, "ped": p.id, "ped_s": snap.ego.s + p.lon, "ped_lat": p.lat} for p in snap.pedestrians]
             trajectory += rows or [{**ego, "ped": "", "ped_s": math.nan, "ped_lat": math.nan}]
@@ -292,8 +322,7 @@ def evaluate(
     if video_dir:
         env = record_video(env, video_dir, episodes=1, name_prefix=env_id)
     try:
-        resolved = env.unwrapped.config
-        discretiser = TabularQAgent(resolved, int(env.action_space.n), QLearningConfig())
+        discretiser = StateDiscretiser(crossing_env(env).config)
         visits = np.zeros((discretiser.n_states, int(env.action_space.n)), dtype=np.int64)
         results, trajectory = [], []
         for i in range(episodes):
@@ -320,9 +349,7 @@ def run_cell(
     cell_dir = out / "cells" / cell.run_id
     cell_dir.mkdir(parents=True, exist_ok=True)
     config = env_config(cell.env_id, spec.scenario, cell.svo_deg)
-    probe = make_env(cell.env_id, config, cell.agent == "native")
-    resolved = probe.unwrapped.config
-    probe.close()
+    resolved = resolved_env_config(cell.env_id, config, cell.agent == "native")
     run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
     if cell.agent == "dqn":
         policy, training_rows = _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume)
@@ -334,13 +361,8 @@ def run_cell(
     episode_rows = []
     for eval_env in cell.eval_envs:
         eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
-        label = cell.label if eval_env == cell.env_id else f"{cell.label}<-{cell.env_id}"
         results = evaluate(policy, eval_env, eval_config, spec.eval_episodes, cell.agent == "native", cell_dir)
-        for i, metrics in enumerate(results):
-            episode_rows.append(
-                {"run_id": cell.run_id, "env_id": eval_env, "backend": BACKENDS[eval_env], "agent": label,
-                 "svo_deg": cell.svo_deg, "seed": cell.seed, "episode": i, **metrics}
-            )  # fmt: skip
+        episode_rows += cell.episode_rows(eval_env, results)
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
 
 
@@ -357,8 +379,9 @@ class _TrainingLog:
             path.unlink(missing_ok=True)
         self.file = CsvAppender(path, TRAINING_COLUMNS)
 
-    def __call__(self, row: dict) -> None:
-        row = {"run_id": self.run_id, **row}
+    def __call__(self, log: EpisodeLog) -> None:
+        row = {"run_id": self.run_id, "step": log.step, "episode": log.episode, "return": log.ret, "collision": log.collision,
+               "length": log.length, "epsilon": log.epsilon, "loss": log.loss, "q_mean": log.q_mean}  # fmt: skip
         self.rows.append(row)
         self.file.write([row])
 
@@ -397,14 +420,11 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
             envs,
             cfg,
             agent=agent,
-            on_episode=lambda e: log(
-                {"step": e.step, "episode": e.episode, "return": e.ret, "collision": e.collision, "length": e.length,
-                 "epsilon": e.epsilon, "loss": e.loss, "q_mean": e.q_mean}
-            ),
+            on_episode=log,
             checkpoint_path=checkpoint,
             progress=progress,
             validate=validate if spec.validation_episodes else None,
-        )  # fmt: skip
+        )
     best = best_checkpoint(checkpoint)
     run_info["evaluated_checkpoint"] = best.name
     run_info["best_validation_return"] = policy.best_score
@@ -417,15 +437,7 @@ def _train_qlearning(cell, spec, config, resolved, cell_dir, run_info):
     log = _TrainingLog(cell, cell_dir / "training.csv")
     env = make_env(cell.env_id, config)
     try:
-        policy = train_qlearning(
-            env,
-            resolved,
-            qcfg,
-            on_episode=lambda step, ep, ret, length, eps, info: log(
-                {"step": step, "episode": ep, "return": ret, "collision": int(info.get("collision", 0)),
-                 "length": length, "epsilon": eps, "loss": math.nan, "q_mean": math.nan}
-            ),
-        )  # fmt: skip
+        policy = train_qlearning(env, resolved, qcfg, on_episode=log)
     finally:
         env.close()
         log.file.close()
@@ -487,25 +499,19 @@ def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: str | Path, vid
     if native and BACKENDS[env_id] != "sumo":
         raise ConfigError(f"agent = 'native' is invalid on {env_id}; allowed: SUMO envs only (SUMO's own driver)")
     config = env_config(env_id, info["task_config"], cell["svo_deg"])
-    probe = make_env(env_id, config)
-    spaces = probe.observation_space, probe.action_space
-    probe.close()
-    _, policy = load_policy(run_dir, *spaces, info=info)
-    name = f"{cell['agent']}[{cell['variant']}]" if cell.get("variant") else cell["agent"]
-    label = name if env_id == cell["env_id"] else f"{name}<-{cell['env_id']}"
+    resolved = resolved_env_config(env_id, config, native)
+    _, policy = load_policy(run_dir, observation_space(resolved), action_space(resolved), info=info)
+    run = Cell(cell["env_id"], cell["agent"], float(cell["svo_deg"]), int(cell["seed"]), variant=cell.get("variant", ""))
     out = ensure_writable(out)
     lock = FolderLock(out)
     try:
-        key = (info["run_id"], env_id, label)
+        key = (info["run_id"], env_id, run.label_on(env_id))
         keep_rows(out / "episodes.csv", lambda row: tuple(row[i] for i in (0, 1, 3)) != key)  # evaluating again replaces
         writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
         try:
             video_dir = Path(video) if video else None
-            for i, metrics in enumerate(evaluate(policy, env_id, config, episodes, native, video_dir=video_dir)):
-                writer.write(
-                    [{"run_id": info["run_id"], "env_id": env_id, "backend": BACKENDS[env_id], "agent": label,
-                      "svo_deg": cell["svo_deg"], "seed": cell["seed"], "episode": i, **metrics}]
-                )  # fmt: skip
+            results = evaluate(policy, env_id, config, episodes, native, video_dir=video_dir)
+            writer.write(run.episode_rows(env_id, results, run_id=info["run_id"]))
         finally:
             writer.close()
         return write_summary(out)
@@ -519,9 +525,8 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     and the resolved DQN and Q-learning hyperparameters of each variant."""
     envs = {}
     for env_id in dict.fromkeys([*spec.envs, *spec.eval_envs]):
-        env = make_env(env_id, env_config(env_id, spec.scenario, 0.0))
-        envs[env_id] = {k: v for k, v in env.unwrapped.config.items() if k in SCHEMA}
-        env.close()
+        resolved = resolved_env_config(env_id, env_config(env_id, spec.scenario, 0.0))
+        envs[env_id] = {k: v for k, v in resolved.items() if k in SCHEMA}
     steps = max(1, spec.train_steps)
     agents = {}
     for variant in [""] + [v["name"] for v in spec.variants]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gymnasium.envs.registration import register, registry
+from gymnasium.envs.registration import load_env_creator, register, registry
 
 ENV_IDS = {
     "crosswalk-v0": "hcdqn.backends.highway_crosswalk:CrosswalkEnv",
@@ -16,3 +16,8 @@ def register_envs() -> None:
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in registry:
             register(id=env_id, entry_point=entry_point)
+
+
+def env_class(env_id: str):
+    """The class of a registered hcdqn env (imports its backend), a ``hcdqn.task.CrossingEnv``."""
+    return load_env_creator(ENV_IDS[env_id])

@@ -1,10 +1,12 @@
 """The crossing task shared by every backend: snapshot in; observation, reward,
-termination, ``info`` and episode metrics out."""
+termination, ``info`` and episode metrics out. ``CrossingEnv`` declares what every
+hcdqn env offers on top of gymnasium's API."""
 
 from __future__ import annotations
 
 import operator
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -91,3 +93,17 @@ class CrossingTask:
             "speed": snap.ego.speed,
             "s": snap.ego.s,
         }
+
+
+@runtime_checkable
+class CrossingEnv(Protocol):
+    """What every hcdqn env (``env.unwrapped``) offers beyond a ``gymnasium.Env``."""
+
+    config: dict  # the resolved scenario config (``hcdqn.scenario.SCHEMA``, plus backend keys)
+    task: CrossingTask  # observation, reward and metrics of the current episode
+    last_snapshot: Snapshot | None  # the scene after the last reset or step
+
+    @classmethod
+    def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
+        """The config an env made with these arguments would have, checked, without building it."""
+        ...

@@ -12,7 +12,7 @@ import math
 import os
 import random
 import tempfile
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Callable
 
@@ -23,6 +23,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from hcdqn.agents.flat_adam import FlatAdam
+from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Field, validate_table
 
@@ -267,8 +268,7 @@ def clip_grad_norm(grad: torch.Tensor, max_norm: float) -> None:
 def epsilon_at(cfg: DQNConfig, step: int) -> float:
     if cfg.epsilon_schedule == "exponential":
         return cfg.epsilon_end + (cfg.epsilon_start - cfg.epsilon_end) * math.exp(-cfg.epsilon_decay * step)
-    span = max(1.0, cfg.exploration_fraction * cfg.total_steps)
-    return cfg.epsilon_start + min(1.0, step / span) * (cfg.epsilon_end - cfg.epsilon_start)
+    return linear_epsilon(cfg.epsilon_start, cfg.epsilon_end, cfg.exploration_fraction, cfg.total_steps, step)
 
 
 def seed_everything(seed: int) -> None:
@@ -436,19 +436,6 @@ class DQNAgent:
         return agent
 
 
-@dataclass
-class EpisodeLog:
-    step: int
-    episode: int
-    ret: float
-    collision: int
-    length: int
-    epsilon: float
-    loss: float
-    q_mean: float
-    metrics: dict = field(default_factory=dict)
-
-
 def finished_episodes(infos: dict, done: np.ndarray) -> list[tuple[int, dict]]:
     """(env index, final info) for each env that ended this step (gymnasium SAME_STEP autoreset)."""
     final = infos.get("final_info")
@@ -471,7 +458,7 @@ def train(
     envs: gym.vector.VectorEnv,
     cfg: DQNConfig,
     agent: DQNAgent | None = None,
-    on_episode: Callable[[EpisodeLog], None] | None = None,
+    on_episode: OnEpisode | None = None,
     checkpoint_path: str | Path | None = None,
     progress: Callable[[int], None] | None = None,
     validate: Callable[[DQNAgent], float] | None = None,

@@ -6,10 +6,12 @@ The table's states are ``hcdqn.discretiser.StateDiscretiser``'s (bins configurab
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.discretiser import StateDiscretiser
 from hcdqn.scenario import Field, validate_table
 
@@ -64,8 +66,7 @@ class TabularQAgent:
     @property
     def epsilon(self) -> float:
         cfg = self.cfg
-        frac = min(1.0, self.step / max(1.0, cfg.exploration_fraction * cfg.total_steps))
-        return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+        return linear_epsilon(cfg.epsilon_start, cfg.epsilon_end, cfg.exploration_fraction, cfg.total_steps, self.step)
 
     def act(self, obs: np.ndarray, epsilon: float = 0.0):
         obs = np.asarray(obs)
@@ -83,8 +84,8 @@ class TabularQAgent:
         self.visits[s, action] += 1
 
 
-def train_qlearning(env, config: dict, cfg: QLearningConfig, on_episode=None) -> TabularQAgent:
-    """Train on a single env. `on_episode(step, episode, return, length, epsilon, info)` logs."""
+def train_qlearning(env, config: dict, cfg: QLearningConfig, on_episode: OnEpisode | None = None) -> TabularQAgent:
+    """Train on a single env; `on_episode` receives an ``EpisodeLog`` per finished episode."""
     agent = TabularQAgent(config, int(env.action_space.n), cfg)
     obs, _ = env.reset(seed=cfg.seed)
     ret, length, episode = 0.0, 0, 0
@@ -97,7 +98,9 @@ def train_qlearning(env, config: dict, cfg: QLearningConfig, on_episode=None) ->
         if terminated or truncated:
             episode += 1
             if on_episode:
-                on_episode(agent.step, episode, ret, length, agent.epsilon, info)
+                metrics = info.get("metrics", {})
+                collision = int(metrics.get("collision", info.get("collision", 0)))
+                on_episode(EpisodeLog(agent.step, episode, ret, collision, length, agent.epsilon, math.nan, math.nan, metrics))
             obs, _ = env.reset()
             ret, length = 0.0, 0
     return agent

@@ -297,10 +297,8 @@ class CrosswalkEnv(AbstractEnv):
     def default_config(cls) -> dict:
         """highway-env's defaults, with hcdqn's scenario sections over them (they replace its
         observation and action types, and its simulation and policy frequencies)."""
-        config = super().default_config()
-        config.update(VIEWER_DEFAULTS)
-        config.update(default_config())
-        return config
+        highway = {**super().default_config(), **VIEWER_DEFAULTS}
+        return {**default_config(), **{k: v for k, v in highway.items() if k not in SCHEMA}}  # hcdqn's sections first
 
     @classmethod
     def highway_keys(cls) -> dict:

@@ -143,23 +143,11 @@ class SumoEnv(gym.Env):
     def __init__(self, config: dict | None = None, scenario: str | None = None, render_mode: str | None = None) -> None:
         if render_mode is not None:
             raise ConfigError(f"render_mode = {render_mode!r} is invalid for SUMO envs; allowed: None (use sumo.gui = true)")
-        self.base_config = load_scenario(scenario or self.default_scenario, {"sumo": {"net": self.default_net}})
-        self.config = resolve_config(config, base=self.base_config)
+        self.config, self.network, self.route_edges = self._resolve(config, scenario)
         sumo = self.config["sumo"]
-        self.network = NetworkFile(network_file(sumo["net"]), sumo["net"])
         self.net_file = self.network.path
         self.net_name = self.net_file.stem.replace(".net", "")
-        self._check_config()
         self.crossed_edges = self.network.crossed_edges
-        if self.net_name not in ROUTES and sumo["route"] != "straight":
-            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {self.net_file}; allowed: straight")
-        self.route_edges = ROUTES.get(self.net_name, ROUTES["crosswalk"])
-        if sumo["route"] not in self.route_edges:
-            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {self.net_name}; allowed: {', '.join(self.route_edges)}")
-        self.route_edges = self.route_edges[sumo["route"]]
-        missing = [e for e in self.route_edges if e not in self.network.edges]
-        if missing:
-            raise ConfigError(f"sumo.net = {sumo['net']!r}: {self.net_file} has no edge {missing[0]}; allowed: a network with edges {', '.join(self.route_edges)}")
         self.step_length = sumo["step_length_s"]
         self.substeps = round(1.0 / (self.config["policy_frequency"] * self.step_length))
         self.task = CrossingTask(self.config)
@@ -169,11 +157,7 @@ class SumoEnv(gym.Env):
         self.native = sumo["driver"] == "native"
         self.start_m, self.ego_length = self.config["ego"]["start_m"], self.config["ego"]["length_m"]
         if sumo["gui"]:
-            if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                raise ConfigError("sumo.gui = true is invalid here: no display (DISPLAY is not set); allowed: false")
             self.sim = require_extra("traci", "sumo")
-            if shutil.which("sumo-gui") is None:
-                raise ConfigError("sumo.gui = true needs sumo-gui on PATH; install it with: pip install 'hcdqn[sumo]'")
         else:
             import libsumo
 
@@ -182,8 +166,39 @@ class SumoEnv(gym.Env):
         self.path: RoutePath | None = None
         self.last_snapshot: Snapshot | None = None
 
-    def _check_config(self) -> None:
-        cfg = self.config
+    @classmethod
+    def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
+        """The env's config for these arguments, checked (the network file included), without starting SUMO."""
+        return cls._resolve(config, scenario)[0]
+
+    @classmethod
+    def _resolve(cls, config: dict | None, scenario: str | None) -> tuple[dict, NetworkFile, list[str]]:
+        """(config, network, the ego's route edges), every key checked."""
+        base = load_scenario(scenario or cls.default_scenario, {"sumo": {"net": cls.default_net}})
+        resolved = resolve_config(config, base=base)
+        sumo = resolved["sumo"]
+        network = NetworkFile(network_file(sumo["net"]), sumo["net"])
+        cls._check_config(resolved, base, network)
+        name = network.path.stem.replace(".net", "")
+        if name not in ROUTES and sumo["route"] != "straight":
+            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {network.path}; allowed: straight")
+        routes = ROUTES.get(name, ROUTES["crosswalk"])
+        if sumo["route"] not in routes:
+            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {name}; allowed: {', '.join(routes)}")
+        route_edges = routes[sumo["route"]]
+        missing = [e for e in route_edges if e not in network.edges]
+        if missing:
+            raise ConfigError(f"sumo.net = {sumo['net']!r}: {network.path} has no edge {missing[0]}; allowed: a network with edges {', '.join(route_edges)}")
+        if sumo["gui"]:
+            if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                raise ConfigError("sumo.gui = true is invalid here: no display (DISPLAY is not set); allowed: false")
+            require_extra("traci", "sumo")
+            if shutil.which("sumo-gui") is None:
+                raise ConfigError("sumo.gui = true needs sumo-gui on PATH; install it with: pip install 'hcdqn[sumo]'")
+        return resolved, network, route_edges
+
+    @classmethod
+    def _check_config(cls, cfg: dict, base: dict, network: NetworkFile) -> None:
         step = cfg["sumo"]["step_length_s"]
         n = 1.0 / (cfg["policy_frequency"] * step)
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
@@ -198,7 +213,7 @@ class SumoEnv(gym.Env):
         for key in NETWORK_KEYS:  # SUMO takes these from the network, or has no such thing
             section, _, name = key.rpartition(".")
             value = cfg[section][name] if section else cfg[name]
-            fixed = self.base_config[section][name] if section else self.base_config[name]
+            fixed = base[section][name] if section else base[name]
             if value != fixed:
                 raise ConfigError(
                     f"{key} = {value!r} is invalid for SUMO envs; allowed: {fixed!r} ({NETWORK_KEYS[key]})"
@@ -516,12 +531,13 @@ class SumoCrosswalkEnv(SumoEnv):
     default_net = "crosswalk"
     default_scenario = "crosswalk"
 
-    def _check_config(self) -> None:
-        super()._check_config()
-        if self.config["sumo"]["net"] != "crosswalk":
+    @classmethod
+    def _check_config(cls, cfg: dict, base: dict, network: NetworkFile) -> None:
+        super()._check_config(cfg, base, network)
+        if cfg["sumo"]["net"] != "crosswalk":
             return
-        (centre, width), = self.network.crossings
-        cw = self.config["crosswalk"]
+        (centre, width), = network.crossings
+        cw = cfg["crosswalk"]
         for key, net_value in (("position_m", centre), ("width_m", width)):
             if abs(cw[key] - net_value) > 0.05:
                 raise ConfigError(
@@ -536,10 +552,11 @@ class SumoIntersectionEnv(SumoEnv):
     default_net = "intersection"
     default_scenario = "intersection"
 
-    def _check_config(self) -> None:
-        super()._check_config()
+    @classmethod
+    def _check_config(cls, cfg: dict, base: dict, network: NetworkFile) -> None:
+        super()._check_config(cfg, base, network)
         for key in ("position_m", "width_m"):
-            value, fixed = self.config["crosswalk"][key], self.base_config["crosswalk"][key]
+            value, fixed = cfg["crosswalk"][key], base["crosswalk"][key]
             if value != fixed:
                 raise ConfigError(
                     f"crosswalk.{key} = {value:g} is invalid for sumo-intersection-v0; allowed: {fixed:g} (the crossings "

@@ -1,0 +1,29 @@
+"""What every trainer shares: the log of a finished training episode, which its
+``on_episode`` callback receives, and the linear exploration schedule."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+
+@dataclass
+class EpisodeLog:
+    step: int  # env steps so far, when the episode ended
+    episode: int
+    ret: float  # its (SVO-mixed) return
+    collision: int
+    length: int  # policy steps
+    epsilon: float
+    loss: float  # mean TD loss since the last episode ended (NaN for tabular agents)
+    q_mean: float  # mean Q of the taken actions since then (NaN for tabular agents)
+    metrics: dict = field(default_factory=dict)  # the episode's metrics (``hcdqn.metrics``)
+
+
+OnEpisode = Callable[[EpisodeLog], None]
+
+
+def linear_epsilon(start: float, end: float, fraction: float, total_steps: int, step: int) -> float:
+    """From `start` to `end` over the first `fraction` of `total_steps`, then `end`."""
+    span = max(1.0, fraction * total_steps)
+    return start + min(1.0, step / span) * (end - start)

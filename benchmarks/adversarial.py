@@ -54,6 +54,14 @@ def wrong_values(field) -> list:
         return [[45], 400]
     if kind == "actions":
         return [5, [20.0]]
+    if kind == "strs":
+        return [5, [5]]
+    if kind == "svos":
+        return [45, ["x"]]
+    if kind == "table":
+        return [5]
+    if kind == "tables":
+        return ["x", [1]]
     raise ValueError(kind)
 
 
@@ -74,9 +82,9 @@ def toml_value(value) -> str:
 def generated_cases() -> list[tuple]:
     from hcdqn.agents.dqn import DQN_SCHEMA
     from hcdqn.agents.qlearning import QLEARNING_SCHEMA
-    from hcdqn.experiment import SPEC_TYPES
+    from hcdqn.experiment import ExperimentSpec
     from hcdqn.pedestrian_model import pedestrian_fields
-    from hcdqn.scenario import SCHEMA, default_config
+    from hcdqn.scenario import SCHEMA, default_config, schema_of
 
     cases = []
 
@@ -99,11 +107,11 @@ def generated_cases() -> list[tuple]:
                 text = spec + f"[{section}]\n{key} = {toml_value(value)}\n"
                 args = ["run", "{d}/spec.toml", "--out", "{d}/o", "--no-plots", "--no-progress"]
                 cases.append((f"{section}-{key}-{i}", "cli", (args, {"spec.toml": text}), f"{section}.{key}"))
-    for key, kind in SPEC_TYPES.items():
-        value = {"str": 5, "int": "x", "table": 5}.get(kind, "x" if kind != "strings" else 5)
-        text = f"{key} = {toml_value(value)}\n" + ("" if key == "envs" else 'envs = ["crosswalk-v0"]\n')
-        args = ["run", "{d}/spec.toml", "--out", "{d}/o", "--no-plots", "--no-progress"]
-        cases.append((f"spec-{key}", "cli", (args, {"spec.toml": text}), key))
+    for key, field in schema_of(ExperimentSpec).items():
+        for i, value in enumerate(wrong_values(field)):
+            text = f"{key} = {toml_value(value)}\n" + ("" if key == "envs" else 'envs = ["crosswalk-v0"]\n')
+            args = ["run", "{d}/spec.toml", "--out", "{d}/o", "--no-plots", "--no-progress"]
+            cases.append((f"spec-{key}-{i}", "cli", (args, {"spec.toml": text}), key))
     for env in ("crosswalk-v0", "sumo-crosswalk-v0"):
         for key, field in pedestrian_fields(default_config()).items():
             for i, value in enumerate(wrong_values(field)):

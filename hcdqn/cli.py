@@ -120,7 +120,7 @@ def _spec_from_flags(args, name: str):
         train_steps=args.steps,
         eval_episodes=args.episodes,
         scenario=scenario_overrides(args.scenario) if args.scenario else {},
-    ).validate()
+    )
 
 
 def print_summary(summary) -> None:
@@ -179,7 +179,7 @@ def cmd_run(args) -> int:
         changes["eval_episodes"] = args.episodes
     if args.seeds is not None:
         changes["seeds"] = _ints(args.seeds, "--seeds")
-    return _run(replace(spec, **changes).validate() if changes else spec, args)
+    return _run(replace(spec, **changes) if changes else spec, args)
 
 
 def cmd_evaluate(args) -> int:
@@ -210,7 +210,7 @@ def cmd_demo(args) -> int:
         seeds=[0],
         train_steps=args.steps,
         eval_episodes=args.episodes,
-    ).validate()
+    )
     print(f"hcdqn demo: {spec.description}; {args.steps} training steps per DQN, {args.episodes} evaluation episodes")
     args.engine, args.retries, args.resume, args.ray_address, args.no_plots = "local", 1, False, None, False
     return _run(spec, args)

@@ -15,7 +15,7 @@ import json
 import math
 import re
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -44,7 +44,7 @@ from hcdqn.results import (
     write_config,
     write_summary,
 )
-from hcdqn.scenario import SCHEMA, load_toml, parse_svo, resolve_config
+from hcdqn.scenario import SCHEMA, Settings, load_toml, parse_svo, resolve_config, schema_of, setting
 from hcdqn.task import CrossingEnv
 from hcdqn.video import record_video
 
@@ -86,28 +86,32 @@ class Cell:
         return [{**head, "episode": i, **metrics} for i, metrics in enumerate(results)]
 
 
-@dataclass
-class ExperimentSpec:
-    name: str = "experiment"
-    envs: list[str] = field(default_factory=lambda: ["crosswalk-v0"])
-    agents: list[str] = field(default_factory=lambda: ["dqn"])
-    svo: list[float] = field(default_factory=lambda: [0.0, 45.0])
-    seeds: list[int] = field(default_factory=lambda: [0])
-    train_steps: int = 20_000
-    eval_episodes: int = 100
-    eval_envs: list[str] = field(default_factory=list)  # empty: evaluate on the training env
-    cells: list[dict] = field(default_factory=list)  # explicit cells instead of the product
-    scenario: dict = field(default_factory=dict)  # config overrides for every env
-    dqn: dict = field(default_factory=dict)
-    qlearning: dict = field(default_factory=dict)
-    variants: list[dict] = field(default_factory=list)  # [{name, dqn = {...}, qlearning = {...}}], learning agents only
-    validation_episodes: int = 30  # DQN: greedy episodes per validation; the best network is evaluated (0: the last)
-    description: str = ""
+MAX_SEED = 2**32 - 1  # numpy's legacy seeding, which DQN training uses, stops there
+VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+=-]*")
 
-    def validate(self) -> ExperimentSpec:
-        """Types first (a TOML typo must not iterate over a string), then values; one-line errors."""
-        for key, kind in SPEC_TYPES.items():
-            _check_type(key, getattr(self, key), kind)
+
+@dataclass
+class ExperimentSpec(Settings):
+    """An experiment: every key checked on construction (``hcdqn.scenario.setting``), the rules
+    between keys and every env's config (without building an env) in ``check``."""
+
+    name: str = setting("experiment", "str")
+    envs: list[str] = setting(["crosswalk-v0"], "strs", help="training envs")
+    agents: list[str] = setting(["dqn"], "strs")
+    svo: list[float] = setting([0.0, 45.0], "svos")
+    seeds: list[int] = setting([0], "ints", 0, MAX_SEED)
+    train_steps: int = setting(20_000, "int", 0)
+    eval_episodes: int = setting(100, "int", 1)
+    eval_envs: list[str] = setting([], "strs", help="empty: evaluate on the training env")
+    cells: list[dict] = setting([], "tables", help="explicit cells instead of the product")
+    scenario: dict = setting({}, "table", help="config overrides for every env")
+    dqn: dict = setting({}, "table")
+    qlearning: dict = setting({}, "table")
+    variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}}], learning agents only")
+    validation_episodes: int = setting(30, "int", 0, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
+    description: str = setting("", "str")
+
+    def check(self) -> None:
         for env_id in [*self.envs, *self.eval_envs]:
             if env_id not in ENV_IDS:
                 raise ConfigError(f"env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
@@ -120,13 +124,6 @@ class ExperimentSpec:
         for agent in self.agents + [c.get("agent", "") for c in self.cells]:
             if agent not in AGENTS:
                 raise ConfigError(f"agent = {agent!r} is invalid; allowed: one of {', '.join(AGENTS)}")
-        self.svo = [parse_svo(v, "svo") for v in self.svo]
-        for key, low in (("train_steps", 0), ("eval_episodes", 1), ("validation_episodes", 0)):
-            value = getattr(self, key)
-            if value < low:
-                raise ConfigError(f"{key} = {value!r} is invalid; allowed: an integer >= {low}")
-        if not self.seeds or any(not 0 <= s <= MAX_SEED for s in self.seeds):
-            raise ConfigError(f"seeds = {self.seeds!r} is invalid; allowed: a non-empty list of integers in [0, {MAX_SEED}]")
         for key in ("envs", "agents", "svo", "seeds", "eval_envs"):
             _refuse_repeats(key, getattr(self, key))
         for i, cell in enumerate(self.cells):
@@ -146,7 +143,8 @@ class ExperimentSpec:
                     "with a letter or digit (it names a folder in cells/)"
                 )
             for key in ("dqn", "qlearning"):
-                _check_type(f"variants.{key}", variant.get(key, {}), "table")
+                if not isinstance(variant.get(key, {}), dict):
+                    raise ConfigError(f"variants.{key} = {variant[key]!r} is invalid; allowed: a table")
         _refuse_repeats("variants.name", [v["name"] for v in self.variants])
         svo = self.scenario.get("svo")
         if isinstance(svo, dict) and "angle_deg" in svo:
@@ -170,7 +168,6 @@ class ExperimentSpec:
         for cell in self.expand():
             if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
                 raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
-        return self
 
     def expand(self) -> list[Cell]:
         pairs = [(c["agent"], c["svo"]) for c in self.cells] or [
@@ -191,36 +188,6 @@ class ExperimentSpec:
         return {**getattr(self, agent), **variant.get(agent, {})}
 
 
-MAX_SEED = 2**32 - 1  # numpy's legacy seeding, which DQN training uses, stops there
-VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+=-]*")
-SPEC_TYPES = {
-    "name": "str", "description": "str", "envs": "strings", "agents": "strings", "eval_envs": "strings",
-    "svo": "angles", "seeds": "ints", "train_steps": "int", "eval_episodes": "int", "validation_episodes": "int",
-    "cells": "tables", "variants": "tables", "scenario": "table", "dqn": "table", "qlearning": "table",
-}  # fmt: skip
-TYPE_NAMES = {
-    "str": "a string", "int": "an integer", "table": "a table", "strings": "a list of strings",
-    "ints": "a list of integers", "tables": "a list of tables", "angles": "a list of angles (degrees or preset names)",
-}  # fmt: skip
-
-
-def _check_type(key: str, value, kind: str) -> None:
-    def is_int(x) -> bool:
-        return isinstance(x, int) and not isinstance(x, bool)
-
-    ok = {
-        "str": lambda v: isinstance(v, str),
-        "int": is_int,
-        "table": lambda v: isinstance(v, dict),
-        "strings": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
-        "ints": lambda v: isinstance(v, list) and all(is_int(x) for x in v),
-        "tables": lambda v: isinstance(v, list) and all(isinstance(x, dict) for x in v),
-        "angles": lambda v: isinstance(v, list) and all(isinstance(x, (str, int, float)) and not isinstance(x, bool) for x in v),
-    }[kind](value)
-    if not ok:
-        raise ConfigError(f"{key} = {value!r} is invalid; allowed: {TYPE_NAMES[kind]}")
-
-
 def _refuse_repeats(key: str, values: list) -> None:
     seen = set()
     for value in values:
@@ -235,12 +202,12 @@ def load_spec(path: str | Path) -> ExperimentSpec:
     if not path.is_file():
         raise ConfigError(f"experiment spec {path}: file not found")
     data = load_toml(path, "experiment spec")
-    known = {f for f in ExperimentSpec.__dataclass_fields__}
+    known = schema_of(ExperimentSpec)
     for key in data:
         if key not in known:
             raise ConfigError(f"unknown key '{key}' in {path.name}; allowed: {', '.join(sorted(known))}")
     data.setdefault("name", path.stem)
-    return ExperimentSpec(**data).validate()
+    return ExperimentSpec(**data)
 
 
 def _qlearning_config(values: dict, total_steps: int, seed: int) -> QLearningConfig:

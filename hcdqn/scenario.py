@@ -1,20 +1,25 @@
-"""Scenario configuration: one schema, one loader, shared by every backend.
+"""Configuration: one schema, one loader, shared by every backend.
 
 A scenario is a nested dict (the env's ``config``), or a TOML file in ``scenarios/``
 with the same sections. ``resolve_config`` merges user values over the defaults
 and validates each key; any problem raises a one-line ``ConfigError`` naming
 the key and what is allowed.
+
+Every key of every configuration (scenario, hyperparameters, experiment specs) is a
+``Field``: its default, kind and bounds, checked by ``Field.parse``. A ``Settings``
+dataclass declares its fields with ``setting`` and is checked on construction.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import datetime
 import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from hcdqn.errors import ConfigError
 
@@ -28,12 +33,23 @@ ACTION_PRESETS = {
 PEDESTRIAN_TYPES = ("cautious", "average", "distracted")
 
 
+SVO_ALLOWED = f"degrees in [-90, 90] or one of {', '.join(SVO_PRESETS)}"
+ACTIONS_ALLOWED = f"a non-empty list of accelerations in [-10, 10] m/s^2 or one of {', '.join(ACTION_PRESETS)}"
+MIX_ALLOWED = f"a table of non-negative weights over {', '.join(PEDESTRIAN_TYPES)} with a positive sum"
+KIND_TEXT = {
+    "int": "an integer", "float": "a number", "bool": "true or false", "str": "a string",
+    "range": "a [low, high] pair of numbers", "ints": "a non-empty list of integers", "strs": "a list of strings",
+    "table": "a table", "tables": "a list of tables", "svo": SVO_ALLOWED,
+    "svos": "a list of angles (degrees or preset names)", "actions": ACTIONS_ALLOWED, "mix": MIX_ALLOWED,
+}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Field:
-    """One config key: its default, its kind and its allowed range."""
+    """One config key: its default, its kind (a key of ``KIND_TEXT``) and its allowed range."""
 
     default: Any
-    kind: str  # "int", "float", "bool", "str", "range" (a [low, high] pair), "ints", "mix", "svo", "actions"
+    kind: str
     low: float | None = None
     high: float | None = None
     choices: tuple[str, ...] | None = None
@@ -42,26 +58,158 @@ class Field:
     def allowed(self) -> str:
         if self.choices:
             return "one of " + ", ".join(repr(c) for c in self.choices)
-        if self.kind == "svo":
-            return f"degrees in [-90, 90] or one of {', '.join(SVO_PRESETS)}"
-        if self.kind == "actions":
-            return f"a non-empty list of accelerations in [-10, 10] m/s^2 or one of {', '.join(ACTION_PRESETS)}"
-        if self.kind == "mix":
-            return f"a table of non-negative weights over {', '.join(PEDESTRIAN_TYPES)} with a positive sum"
-        kind = {
-            "range": "a [low, high] pair of numbers",
-            "ints": "a non-empty list of integers",
-            "int": "an integer",
-            "float": "a number",
-            "bool": "true or false",
-            "str": "a string",
-        }[self.kind]
-        bounds = ""
+        if self.low is not None and self.high is None:
+            return f"{KIND_TEXT[self.kind]} >= {_bound(self.low)}"
         if self.low is not None or self.high is not None:
-            low = "-inf" if self.low is None else f"{self.low:g}"
-            high = "inf" if self.high is None else f"{self.high:g}"
-            bounds = f" in [{low}, {high}]"
-        return kind + bounds
+            low = "-inf" if self.low is None else _bound(self.low)
+            return f"{KIND_TEXT[self.kind]} in [{low}, {_bound(self.high)}]"
+        return KIND_TEXT[self.kind]
+
+    def parse(self, name: str, value: Any) -> Any:
+        """`value` checked and normalised (ints, floats, lists), or a one-line ``ConfigError``."""
+        return _PARSERS[self.kind](self, name, value)
+
+
+def _bound(x: float) -> str:
+    return str(x) if isinstance(x, int) and abs(x) < 10**10 else f"{x:g}"  # seeds' 4294967295 in full
+
+
+def _fail(spec: Field, name: str, value: Any) -> ConfigError:
+    return ConfigError(f"{name} = {value!r} is invalid; allowed: {spec.allowed()}")
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _number(spec: Field, name: str, value: Any, x: Any) -> Any:
+    """`x` (part of `value`) if it is a finite number within the field's bounds."""
+    if not _is_number(x) or (spec.low is not None and x < spec.low) or (spec.high is not None and x > spec.high):
+        raise _fail(spec, name, value)
+    return x
+
+
+def _parse_int(spec: Field, name: str, value: Any) -> int:
+    if not _is_int(value):
+        raise _fail(spec, name, value)
+    return int(_number(spec, name, value, value))
+
+
+def _parse_float(spec: Field, name: str, value: Any) -> float:
+    return float(_number(spec, name, value, value))
+
+
+def _of_type(kind: type):
+    def parse(spec: Field, name: str, value: Any) -> Any:
+        if not isinstance(value, kind):
+            raise _fail(spec, name, value)
+        return value
+
+    return parse
+
+
+def _parse_str(spec: Field, name: str, value: Any) -> str:
+    if not isinstance(value, str) or (spec.choices and value not in spec.choices):
+        raise _fail(spec, name, value)
+    return value
+
+
+def _parse_range(spec: Field, name: str, value: Any) -> list:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise _fail(spec, name, value)
+    low, high = _number(spec, name, value, value[0]), _number(spec, name, value, value[1])
+    if low > high:
+        raise _fail(spec, name, value)
+    return [low, high]
+
+
+def _parse_ints(spec: Field, name: str, value: Any) -> list | tuple:
+    if not isinstance(value, (list, tuple)) or not value or not all(_is_int(v) for v in value):
+        raise _fail(spec, name, value)
+    ints = [int(_number(spec, name, value, v)) for v in value]
+    return tuple(ints) if isinstance(spec.default, tuple) else ints
+
+
+def _parse_mix(spec: Field, name: str, value: Any) -> dict:
+    if not isinstance(value, dict) or not value or any(k not in PEDESTRIAN_TYPES for k in value):
+        raise _fail(spec, name, value)
+    if not all(_is_number(v) for v in value.values()) or min(value.values()) < 0 or sum(value.values()) <= 0:
+        raise _fail(spec, name, value)
+    return {k: float(v) for k, v in value.items()}
+
+
+def _list_of(check):
+    def parse(spec: Field, name: str, value: Any) -> list:
+        if not isinstance(value, list) or not all(check(x) for x in value):
+            raise _fail(spec, name, value)
+        return value
+
+    return parse
+
+
+def _parse_svos(spec: Field, name: str, value: Any) -> list[float]:
+    if not isinstance(value, list) or not all(isinstance(x, (str, int, float)) and not isinstance(x, bool) for x in value):
+        raise _fail(spec, name, value)
+    return [parse_svo(v, name) for v in value]
+
+
+_PARSERS = {
+    "int": _parse_int,
+    "float": _parse_float,
+    "bool": _of_type(bool),
+    "str": _parse_str,
+    "range": _parse_range,
+    "ints": _parse_ints,
+    "mix": _parse_mix,
+    "svo": lambda spec, name, value: parse_svo(value, name),
+    "actions": lambda spec, name, value: parse_actions(value, name),
+    "strs": _list_of(lambda x: isinstance(x, str)),
+    "table": _of_type(dict),
+    "tables": _list_of(lambda x: isinstance(x, dict)),
+    "svos": _parse_svos,
+}
+
+
+def setting(default: Any, kind: str, low: float | None = None, high: float | None = None, choices=None, help: str = ""):
+    """A ``Settings`` dataclass field, checked against its ``Field``."""
+    spec = Field(default, kind, low, high, choices, help)
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata={"field": spec})
+    return dataclasses.field(default=default, metadata={"field": spec})
+
+
+def schema_of(cls) -> dict[str, Field]:
+    """The ``Field`` of each ``setting`` of a dataclass."""
+    return {f.name: f.metadata["field"] for f in dataclasses.fields(cls) if "field" in f.metadata}
+
+
+class Settings:
+    """A dataclass mixin: every ``setting`` is checked, and normalised, on construction (and by
+    ``validate``); ``check`` adds the rules between fields."""
+
+    SECTION: ClassVar[str] = ""  # the keys' prefix in messages ("dqn" gives "dqn.gamma")
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self):
+        for name, spec in schema_of(type(self)).items():
+            setattr(self, name, spec.parse(f"{self.SECTION}.{name}" if self.SECTION else name, getattr(self, name)))
+        self.check()
+        return self
+
+    def check(self) -> None:
+        """Rules between fields; one-line ``ConfigError``s."""
+
+    @classmethod
+    def from_dict(cls, values: Any):
+        """From a table (a TOML section), unknown keys refused."""
+        check_keys(values, schema_of(cls), cls.SECTION)
+        return cls(**values)
 
 
 SCHEMA: dict[str, Any] = {
@@ -148,7 +296,7 @@ def default_config() -> dict:
 
 def _defaults(schema: dict, prefix: str = "") -> dict:
     return {
-        k: _defaults(v, f"{prefix}{k}.") if isinstance(v, dict) else _validate(prefix + k, copy.deepcopy(v.default), v)
+        k: _defaults(v, f"{prefix}{k}.") if isinstance(v, dict) else v.parse(prefix + k, copy.deepcopy(v.default))
         for k, v in schema.items()
     }
 
@@ -182,73 +330,23 @@ def _merge(config: dict, user: dict, schema: dict, prefix: str, extra: dict) -> 
         if isinstance(spec, dict):
             _merge(config[key], value, spec, name + ".", extra)
         else:
-            config[key] = _validate(name, value, spec)
+            config[key] = spec.parse(name, value)
 
 
-def _validate(name: str, value: Any, spec: Field) -> Any:
-    def fail() -> ConfigError:
-        return ConfigError(f"{name} = {value!r} is invalid; allowed: {spec.allowed()}")
-
-    def number(x: Any) -> float:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise fail()
-        if (spec.low is not None and x < spec.low) or (spec.high is not None and x > spec.high):
-            raise fail()
-        return x
-
-    if spec.kind == "int":
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise fail()
-        return int(number(value))
-    if spec.kind == "float":
-        return float(number(value))
-    if spec.kind == "bool":
-        if not isinstance(value, bool):
-            raise fail()
-        return value
-    if spec.kind == "str":
-        if not isinstance(value, str) or (spec.choices and value not in spec.choices):
-            raise fail()
-        return value
-    if spec.kind == "range":
-        if not isinstance(value, (list, tuple)) or len(value) != 2:
-            raise fail()
-        low, high = number(value[0]), number(value[1])
-        if low > high:
-            raise fail()
-        return [low, high]
-    if spec.kind == "ints":
-        if not isinstance(value, (list, tuple)) or not value or any(not isinstance(v, int) or isinstance(v, bool) for v in value):
-            raise fail()
-        return [int(number(v)) for v in value]
-    if spec.kind == "svo":
-        return parse_svo(value, name)
-    if spec.kind == "actions":
-        return parse_actions(value, name)
-    if spec.kind == "mix":
-        if not isinstance(value, dict) or not value or any(k not in PEDESTRIAN_TYPES for k in value):
-            raise fail()
-        weights = {k: float(v) for k, v in value.items() if _is_number(v)}
-        if len(weights) != len(value) or min(weights.values()) < 0 or sum(weights.values()) <= 0:
-            raise fail()
-        return weights
-    raise AssertionError(spec.kind)
+def check_keys(values: Any, schema: dict[str, Field], prefix: str) -> None:
+    """`values` is a table whose keys are all in `schema`."""
+    where = prefix or "config"
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where} = {values!r} is invalid; allowed: a table of {', '.join(schema)}")
+    for key in values:
+        if key not in schema:
+            raise ConfigError(f"unknown key '{prefix + '.' if prefix else ''}{key}'; allowed: {', '.join(schema)}")
 
 
 def validate_table(values: Any, schema: dict[str, Field], prefix: str) -> dict:
-    """Check a flat table of values (e.g. hyperparameters) against `schema`; returns the validated values."""
-    if not isinstance(values, dict):
-        raise ConfigError(f"{prefix} = {values!r} is invalid; allowed: a table of {', '.join(schema)}")
-    out = {}
-    for key, value in values.items():
-        if key not in schema:
-            raise ConfigError(f"unknown key '{prefix}.{key}'; allowed: {', '.join(schema)}")
-        out[key] = _validate(f"{prefix}.{key}", value, schema[key])
-    return out
-
-
-def _is_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    """Check a flat table of values (e.g. a scripted pedestrian) against `schema`; returns the validated values."""
+    check_keys(values, schema, prefix)
+    return {key: schema[key].parse(f"{prefix}.{key}", value) for key, value in values.items()}
 
 
 def parse_svo(value: Any, name: str = "svo") -> float:
@@ -260,13 +358,9 @@ def parse_svo(value: Any, name: str = "svo") -> float:
         try:
             value = float(key)
         except ValueError:
-            raise ConfigError(
-                f"{name} = {value!r} is invalid; allowed: degrees in [-90, 90] or one of {', '.join(SVO_PRESETS)}"
-            ) from None
+            pass  # refused below, as it was written
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not -90.0 <= value <= 90.0:
-        raise ConfigError(
-            f"{name} = {value!r} is invalid; allowed: degrees in [-90, 90] or one of {', '.join(SVO_PRESETS)}"
-        )
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {SVO_ALLOWED}")
     return float(value)
 
 
@@ -274,16 +368,9 @@ def parse_actions(value: Any, name: str = "action.accelerations_mps2") -> list[f
     """A list of accelerations from a list or a preset name."""
     if isinstance(value, str) and value in ACTION_PRESETS:
         return list(ACTION_PRESETS[value])
-    ok = (
-        isinstance(value, (list, tuple))
-        and len(value) > 0
-        and all(isinstance(a, (int, float)) and not isinstance(a, bool) and -10 <= a <= 10 for a in value)
-    )
+    ok = isinstance(value, (list, tuple)) and len(value) > 0 and all(_is_number(a) and -10 <= a <= 10 for a in value)
     if not ok:
-        raise ConfigError(
-            f"{name} = {value!r} is invalid; allowed: a non-empty list of accelerations in [-10, 10] m/s^2 "
-            f"or one of {', '.join(ACTION_PRESETS)}"
-        )
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {ACTIONS_ALLOWED}")
     return [float(a) for a in value]
 
 

@@ -103,7 +103,7 @@ CASES = [
     spec_case("spec-dqn-number", 'envs = ["crosswalk-v0"]\ndqn = 5\n', "dqn = 5 is invalid; allowed: a table"),
     spec_case("spec-envs-string", 'envs = "crosswalk-v0"\n', "envs = 'crosswalk-v0' is invalid; allowed: a list of strings"),
     spec_case("spec-envs-empty", "envs = []\n", "envs = [] is invalid"),
-    spec_case("spec-seeds-floats", SPEC + "seeds = [0.5]\n", "seeds = [0.5] is invalid; allowed: a list of integers"),
+    spec_case("spec-seeds-floats", SPEC + "seeds = [0.5]\n", "seeds = [0.5] is invalid; allowed: a non-empty list of integers"),
     spec_case("spec-train-steps-string", SPEC + 'train_steps = "many"\n', "train_steps = 'many' is invalid; allowed: an integer"),
     spec_case("spec-variants-numbers", SPEC + "variants = [1]\n", "variants = [1] is invalid; allowed: a list of tables"),
     spec_case("spec-variant-slash", SPEC + 'variants = [{name = "a/b"}]\n', "variants.name = 'a/b' is invalid"),

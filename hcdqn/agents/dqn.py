@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
-from hcdqn.scenario import Field, validate_table
+from hcdqn.scenario import Settings, schema_of, setting
 
 CHECKPOINT_FORMAT = "hcdqn-dqn-2"  # 2: one flat parameter per network, FlatAdam state
 CHECKPOINT_KEYS = ("obs_shape", "n_actions", "config", "q", "target", "optimizer", "step", "updates", "episodes", "rng", "buffer")
@@ -34,92 +34,55 @@ ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "sigmoid": torch.sigmoid}
 ACTIVATION_SLOPES = {"relu": lambda h: h > 0, "tanh": lambda h: 1.0 - h * h, "sigmoid": lambda h: h * (1.0 - h)}
 
 
+BIG = 10**12
+
+
 @dataclass
-class DQNConfig:
-    total_steps: int = 30_000  # env steps, summed over vector envs
-    learning_rate: float = 5e-4
-    gamma: float = 0.99
-    hidden_sizes: tuple[int, ...] = (128, 128)
-    activation: str = "relu"  # relu | tanh | sigmoid (the seed paper's)
-    optimizer: str = "adam"  # adam | sgd
-    adam_beta1: float = 0.9  # the seed paper's "momentum"
-    adam_beta2: float = 0.999
-    adam_eps: float = 1e-8
-    sgd_momentum: float = 0.9
-    loss: str = "huber"  # huber | mse
-    buffer_size: int = 100_000
-    batch_size: int = 64
-    learning_starts: int = 1_000
-    train_freq: int = 1  # env steps (per env) between training rounds
-    gradient_steps: int = 1  # updates per training round
-    target_update: str = "hard"  # hard | polyak
-    target_update_interval: int = 500  # env steps between hard updates
-    tau: float = 0.005  # polyak rate
-    double_dqn: bool = True
-    epsilon_schedule: str = "linear"  # linear | exponential
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.05
-    exploration_fraction: float = 0.3  # linear: share of total_steps to reach epsilon_end
-    epsilon_decay: float = 1e-4  # exponential: eps = end + (start - end) exp(-decay * step)
-    max_grad_norm: float = 10.0
-    seed: int = 0
-    device: str = "cpu"  # cpu | cuda | auto
-    torch_threads: int = 1
-    checkpoint_interval: int = 0  # env steps between checkpoints; 0 = only at the end
-    save_buffer: bool = False  # include the replay buffer in checkpoints (for exact resume)
-    validation_interval: int = 0  # env steps between greedy validations (needs `validate`); 0 = none
+class DQNConfig(Settings):
+    """DQN hyperparameters; each is checked on construction (``hcdqn.scenario.setting``)."""
 
-    @classmethod
-    def from_dict(cls, values: dict) -> DQNConfig:
-        checked = validate_table(values, DQN_SCHEMA, "dqn")
-        cfg = cls(**{k: (tuple(v) if k == "hidden_sizes" else v) for k, v in checked.items()})
-        cfg.validate()
-        return cfg
+    SECTION = "dqn"
+    total_steps: int = setting(30_000, "int", 1, BIG, help="env steps, summed over vector envs")
+    learning_rate: float = setting(5e-4, "float", 1e-12, 10.0)
+    gamma: float = setting(0.99, "float", 0.0, 1.0)
+    hidden_sizes: tuple[int, ...] = setting((128, 128), "ints", 1, 65_536)
+    activation: str = setting("relu", "str", choices=tuple(ACTIVATIONS), help="sigmoid is the seed paper's")
+    optimizer: str = setting("adam", "str", choices=("adam", "sgd"))
+    adam_beta1: float = setting(0.9, "float", 0.0, 0.999999, help="the seed paper's momentum")
+    adam_beta2: float = setting(0.999, "float", 0.0, 0.999999)
+    adam_eps: float = setting(1e-8, "float", 0.0, 1.0)
+    sgd_momentum: float = setting(0.9, "float", 0.0, 1.0)
+    loss: str = setting("huber", "str", choices=("huber", "mse"))
+    buffer_size: int = setting(100_000, "int", 1, 10**9)
+    batch_size: int = setting(64, "int", 1, 10**6)
+    learning_starts: int = setting(1_000, "int", 0, BIG)
+    train_freq: int = setting(1, "int", 1, 10**6, help="env steps (per env) between training rounds")
+    gradient_steps: int = setting(1, "int", 1, 10**4, help="updates per training round")
+    target_update: str = setting("hard", "str", choices=("hard", "polyak"))
+    target_update_interval: int = setting(500, "int", 1, BIG, help="env steps between hard updates")
+    tau: float = setting(0.005, "float", 0.0, 1.0, help="polyak rate")
+    double_dqn: bool = setting(True, "bool")
+    epsilon_schedule: str = setting("linear", "str", choices=("linear", "exponential"))
+    epsilon_start: float = setting(1.0, "float", 0.0, 1.0)
+    epsilon_end: float = setting(0.05, "float", 0.0, 1.0)
+    exploration_fraction: float = setting(0.3, "float", 0.0, 1.0, help="linear: share of total_steps to reach epsilon_end")
+    epsilon_decay: float = setting(1e-4, "float", 0.0, 1e3, help="exponential: eps = end + (start - end) exp(-decay * step)")
+    max_grad_norm: float = setting(10.0, "float", 1e-9, 1e9)
+    seed: int = setting(0, "int", 0, 2**32 - 1)
+    device: str = setting("cpu", "str", choices=("cpu", "cuda", "auto"))
+    torch_threads: int = setting(1, "int", 1, 1024)
+    checkpoint_interval: int = setting(0, "int", 0, BIG, help="env steps between checkpoints; 0 = only at the end")
+    save_buffer: bool = setting(False, "bool", help="include the replay buffer in checkpoints (for exact resume)")
+    validation_interval: int = setting(0, "int", 0, BIG, help="env steps between greedy validations; 0 = none")
 
-    def validate(self) -> None:
-        """Every value against ``DQN_SCHEMA``, then the ones that depend on each other."""
-        validate_table(asdict(self), DQN_SCHEMA, "dqn")
+    def check(self) -> None:
         if self.batch_size > self.buffer_size:
             raise ConfigError(
                 f"dqn.batch_size = {self.batch_size} is invalid; allowed: at most dqn.buffer_size ({self.buffer_size})"
             )
 
 
-BIG = 10**12
-DQN_SCHEMA = {
-    "total_steps": Field(30_000, "int", 1, BIG),
-    "learning_rate": Field(5e-4, "float", 1e-12, 10.0),
-    "gamma": Field(0.99, "float", 0.0, 1.0),
-    "hidden_sizes": Field([128, 128], "ints", 1, 65_536),
-    "activation": Field("relu", "str", choices=tuple(ACTIVATIONS)),
-    "optimizer": Field("adam", "str", choices=("adam", "sgd")),
-    "adam_beta1": Field(0.9, "float", 0.0, 0.999999),
-    "adam_beta2": Field(0.999, "float", 0.0, 0.999999),
-    "adam_eps": Field(1e-8, "float", 0.0, 1.0),
-    "sgd_momentum": Field(0.9, "float", 0.0, 1.0),
-    "loss": Field("huber", "str", choices=("huber", "mse")),
-    "buffer_size": Field(100_000, "int", 1, 10**9),
-    "batch_size": Field(64, "int", 1, 10**6),
-    "learning_starts": Field(1_000, "int", 0, BIG),
-    "train_freq": Field(1, "int", 1, 10**6),
-    "gradient_steps": Field(1, "int", 1, 10**4),
-    "target_update": Field("hard", "str", choices=("hard", "polyak")),
-    "target_update_interval": Field(500, "int", 1, BIG),
-    "tau": Field(0.005, "float", 0.0, 1.0),
-    "double_dqn": Field(True, "bool"),
-    "epsilon_schedule": Field("linear", "str", choices=("linear", "exponential")),
-    "epsilon_start": Field(1.0, "float", 0.0, 1.0),
-    "epsilon_end": Field(0.05, "float", 0.0, 1.0),
-    "exploration_fraction": Field(0.3, "float", 0.0, 1.0),
-    "epsilon_decay": Field(1e-4, "float", 0.0, 1e3),
-    "max_grad_norm": Field(10.0, "float", 1e-9, 1e9),
-    "seed": Field(0, "int", 0, 2**32 - 1),
-    "device": Field("cpu", "str", choices=("cpu", "cuda", "auto")),
-    "torch_threads": Field(1, "int", 1, 1024),
-    "checkpoint_interval": Field(0, "int", 0, BIG),
-    "save_buffer": Field(False, "bool"),
-    "validation_interval": Field(0, "int", 0, BIG),
-}
+DQN_SCHEMA = schema_of(DQNConfig)
 
 
 class QNetwork(nn.Module):

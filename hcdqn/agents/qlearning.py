@@ -7,47 +7,34 @@ The table's states are ``hcdqn.discretiser.StateDiscretiser``'s (bins configurab
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.discretiser import StateDiscretiser
-from hcdqn.scenario import Field, validate_table
+from hcdqn.scenario import Settings, schema_of, setting
 
 
 @dataclass
-class QLearningConfig:
-    total_steps: int = 30_000
-    learning_rate: float = 0.1
-    gamma: float = 0.99
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.05
-    exploration_fraction: float = 0.5
-    speed_bins: int = 6
-    distance_bins: int = 8
-    lateral_bins: int = 5
-    tta_bins: int = 5
-    seed: int = 0
+class QLearningConfig(Settings):
+    """Q-learning hyperparameters; each is checked on construction (``hcdqn.scenario.setting``)."""
 
-    def __post_init__(self) -> None:
-        validate_table(asdict(self), QLEARNING_SCHEMA, "qlearning")
-
-    @classmethod
-    def from_dict(cls, values: dict) -> QLearningConfig:
-        return cls(**validate_table(values, QLEARNING_SCHEMA, "qlearning"))
+    SECTION = "qlearning"
+    total_steps: int = setting(30_000, "int", 1, 10**12)
+    learning_rate: float = setting(0.1, "float", 1e-12, 1.0)
+    gamma: float = setting(0.99, "float", 0.0, 1.0)
+    epsilon_start: float = setting(1.0, "float", 0.0, 1.0)
+    epsilon_end: float = setting(0.05, "float", 0.0, 1.0)
+    exploration_fraction: float = setting(0.5, "float", 0.0, 1.0)
+    speed_bins: int = setting(6, "int", 1, 1000)
+    distance_bins: int = setting(8, "int", 1, 1000)
+    lateral_bins: int = setting(5, "int", 1, 1000)
+    tta_bins: int = setting(5, "int", 1, 1000)
+    seed: int = setting(0, "int", 0, 2**32 - 1)
 
 
-QLEARNING_SCHEMA = {
-    "total_steps": Field(30_000, "int", 1, 10**12),
-    "learning_rate": Field(0.1, "float", 1e-12, 1.0),
-    "gamma": Field(0.99, "float", 0.0, 1.0),
-    "epsilon_start": Field(1.0, "float", 0.0, 1.0),
-    "epsilon_end": Field(0.05, "float", 0.0, 1.0),
-    "exploration_fraction": Field(0.5, "float", 0.0, 1.0),
-    **{f"{name}_bins": Field(n, "int", 1, 1000) for name, n in (("speed", 6), ("distance", 8), ("lateral", 5), ("tta", 5))},
-    "seed": Field(0, "int", 0, 2**32 - 1),
-}
+QLEARNING_SCHEMA = schema_of(QLearningConfig)
 
 
 class TabularQAgent:

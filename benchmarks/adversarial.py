@@ -47,7 +47,7 @@ def wrong_values(field) -> list:
     if kind == "range":
         return [5, [2.0, 1.0]]
     if kind == "ints":
-        return [64, [0]]
+        return [64, [(field.low or 0) - 1]]
     if kind == "mix":
         return [1, {"zombie": 1.0}]
     if kind == "svo":

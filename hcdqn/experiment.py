@@ -297,9 +297,8 @@ def evaluate(
     finally:
         env.close()
     if cell_dir is not None:
-        tag = env_id
-        pd.DataFrame(trajectory).to_csv(cell_dir / f"trajectory_{tag}.csv", index=False)
-        np.save(cell_dir / f"eval_visits_{tag}.npy", visits)
+        pd.DataFrame(trajectory).to_csv(cell_dir / f"trajectory_{env_id}.csv", index=False)
+        np.save(cell_dir / f"eval_visits_{env_id}.npy", visits)
     return results
 
 

@@ -32,11 +32,6 @@ class RewardTerms:
     collision: bool
 
 
-def svo_mix(r_ego: float, r_ped: float, phi_deg: float) -> float:
-    phi = math.radians(phi_deg)
-    return math.cos(phi) * r_ego + math.sin(phi) * r_ped
-
-
 def heading_weight(heading_rel: float, weight_min: float) -> float:
     return weight_min + (1.0 - weight_min) * abs(math.sin(heading_rel))
 
@@ -92,8 +87,3 @@ class SvoReward:
         reward = self.cos_phi * r_ego + self.sin_phi * r_ped
         return RewardTerms(reward, r_ego, r_ped, max_risk, collision)
 
-
-def compute_reward(
-    previous: Snapshot, current: Snapshot, success: bool, config: dict, params: RiskParams, dt: float
-) -> RewardTerms:
-    return SvoReward(config, params, dt)(previous, current, success)

@@ -85,4 +85,7 @@ def test_values_are_clipped_into_the_box():
 def test_heading_relative_encoding():
     obs = build_observation(snapshot([ped(heading=math.pi)]), CONFIG)
     assert slot(obs, 0)[5] == pytest.approx(-1.0) and slot(obs, 0)[6] == pytest.approx(0.0, abs=1e-6)
-    assert math.isfinite(float(obs.sum()))
+    from_right = slot(build_observation(snapshot([ped(heading=math.pi / 2)]), CONFIG), 0)
+    from_left = slot(build_observation(snapshot([ped(heading=-math.pi / 2)]), CONFIG), 0)
+    assert from_right[6] == pytest.approx(1.0) and from_left[6] == pytest.approx(-1.0)
+    assert from_right[5] == pytest.approx(0.0, abs=1e-6) and from_left[5] == pytest.approx(0.0, abs=1e-6)

@@ -1,5 +1,8 @@
 """Bad input, faults and determinism (the reliability issue)."""
 
+import os
+import re
+import select
 import signal
 import subprocess
 import sys
@@ -126,15 +129,18 @@ def _spec(tmp_path, steps=3000, env="crosswalk-v0") -> Path:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_killed_training_resumes_from_its_checkpoint(tmp_path, sig):
     spec, out = _spec(tmp_path), tmp_path / "out"
-    cmd = [sys.executable, "-m", "hcdqn.cli", "run", str(spec), "--out", str(out), "--no-progress", "--no-plots"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    checkpoint = out / "cells" / "crosswalk-v0__dqn__svo45__seed0" / "agent.pt"
-    deadline = time.time() + 120
-    while not checkpoint.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    time.sleep(0.5)
-    proc.send_signal(sig)
-    proc.wait(30)
+    cmd = [sys.executable, "-m", "hcdqn.cli", "run", str(spec), "--out", str(out), "--no-plots"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    run_id = "crosswalk-v0__dqn__svo45__seed0"
+    checkpoint = out / "cells" / run_id / "agent.pt"
+    try:
+        # the checkpoint at step 500 is written before the progress bar moves past it
+        assert _progress_reaches(proc, run_id, 700, 3000), "training never reached step 700"
+        proc.send_signal(sig)
+        proc.wait(30)
+    finally:
+        proc.kill()
+        proc.stderr.close()
     assert not (out / "completed.txt").exists() or not (out / "completed.txt").read_text()
     from hcdqn.agents.dqn import DQNAgent
 
@@ -148,6 +154,20 @@ def test_killed_training_resumes_from_its_checkpoint(tmp_path, sig):
     final = DQNAgent.load(checkpoint)
     assert final.step >= 3000 and final.epsilon == pytest.approx(0.05)
     assert len(pd.read_csv(out / "episodes.csv")) == 2
+
+
+def _progress_reaches(proc: subprocess.Popen, run_id: str, step: int, total: int, timeout_s: float = 120.0) -> bool:
+    """Block on the child's progress bars (its stderr) until the cell's bar shows `step` or more."""
+    bar = re.compile(rf"{re.escape(run_id)}:.*?(\d+)/{total}\b")
+    text, deadline = "", time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0 and select.select([proc.stderr], [], [], left)[0]:
+        chunk = os.read(proc.stderr.fileno(), 65536).decode(errors="replace")
+        if not chunk:
+            return False  # the child ended
+        text = (text + chunk)[-8192:]
+        if any(int(done) >= step for done in bar.findall(text)):
+            return True
+    return False
 
 
 def test_a_dying_worker_is_reported_and_the_sweep_goes_on(tmp_path, monkeypatch):

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from hcdqn.reward import compute_reward, heading_weight, svo_mix
+from hcdqn.reward import SvoReward, heading_weight, pedestrian_risk
 from hcdqn.risk import RiskParams
 from hcdqn.scenario import resolve_config
 from helpers import WAITING, ped, snapshot
@@ -12,7 +12,7 @@ PARAMS = RiskParams.from_config(resolve_config())
 
 def terms(phi, prev, cur, success=False):
     config = resolve_config({"svo": {"angle_deg": phi}})
-    return compute_reward(prev, cur, success, config, PARAMS, 0.2)
+    return SvoReward(config, PARAMS, 0.2)(prev, cur, success)
 
 
 def scenes():
@@ -40,13 +40,14 @@ def test_altruistic_ignores_ego_progress():
     assert terms(90.0, *calm).r_ego != pytest.approx(terms(90.0, *slow).r_ego)
 
 
-def test_prosocial_lies_between():
-    _, risky, _, _ = scenes()
-    t = terms(45.0, *risky)
-    ego_only, ped_only = t.r_ego, t.r_ped
-    mixed = t.reward / (math.cos(math.radians(45)) + math.sin(math.radians(45)))
-    assert min(ego_only, ped_only) <= mixed <= max(ego_only, ped_only)
-    assert svo_mix(1.0, -1.0, 45.0) == pytest.approx(0.0)
+def test_every_angle_mixes_the_same_two_terms():
+    """r(phi) = cos(phi) r(0) + sin(phi) r(90): the terms do not depend on the angle."""
+    for scene in scenes():
+        ego, ped_term = terms(0.0, *scene).reward, terms(90.0, *scene).reward
+        for phi in (-45.0, 15.0, 45.0, 75.0):
+            t = terms(phi, *scene)
+            assert (t.r_ego, t.r_ped) == pytest.approx((ego, ped_term))
+            assert t.reward == pytest.approx(math.cos(math.radians(phi)) * ego + math.sin(math.radians(phi)) * ped_term)
 
 
 def test_collision_penalises_every_angle():
@@ -64,6 +65,9 @@ def test_heading_weight_and_waiting_term():
     assert terms(90.0, *waiting).r_ped == pytest.approx(-0.05 * 0.2)
 
 
-def test_info_fields_present():
-    t = terms(45.0, *scenes()[1])
-    assert 0 < t.risk <= 1 and t.collision is False
+def test_terms_report_the_largest_risk_and_the_collision():
+    prev, cur = scenes()[1]
+    t = terms(45.0, prev, cur)
+    assert t.risk == pytest.approx(max(pedestrian_risk(p, cur.ego.speed, PARAMS) for p in cur.pedestrians)) and 0 < t.risk <= 1
+    assert t.collision is False and terms(45.0, *scenes()[0]).risk == 0.0
+    assert terms(45.0, prev, snapshot(cur.pedestrians, s=102.0, collision=True)).collision is True

@@ -31,7 +31,7 @@ class StateDiscretiser:
         return int(min(n - 1, max(0, math.floor((x - low) / (high - low) * n))))
 
     def state(self, obs: np.ndarray) -> int:
-        layout, scene = self.layout, self.layout.decode(obs)
+        layout, scene = self.layout, self.layout.decode(obs, nearest=1)
         speed = self._bin(scene.ego_speed, 0.0, layout.speed_scale, self.speed_bins)
         distance = self._bin(scene.crosswalk_near, -10.0, layout.d_scale, self.distance_bins)
         if not scene.pedestrians:
@@ -39,6 +39,6 @@ class StateDiscretiser:
         else:
             nearest, half_lat = scene.pedestrians[0], layout.lat_scale / 2
             lat = self._bin(nearest.lat, -half_lat, half_lat, self.lateral_bins)
-            tta = self._bin(nearest.tta_s, 0.0, layout.t_scale, self.tta_bins)
+            tta = self._bin(nearest.tta, 0.0, layout.t_scale, self.tta_bins)
             pedestrian = (lat * self.tta_bins + tta) * 2 + int(nearest.in_crosswalk)
         return (speed * self.distance_bins + distance) * self.pedestrian_states + pedestrian

@@ -139,7 +139,11 @@ class ObservedPedestrian(NamedTuple):
     cos_heading: float
     sin_heading: float
     in_crosswalk: bool
-    tta_s: float
+    tta: float  # [s]
+
+
+if ObservedPedestrian._fields != PEDESTRIAN_FIELDS[1:]:  # decode unpacks a slot in this order
+    raise ImportError("ObservedPedestrian must list PEDESTRIAN_FIELDS after 'present', in order")
 
 
 class ObservedScene(NamedTuple):
@@ -173,6 +177,8 @@ class ObservationLayout:
         }  # fmt: skip
         self._ego = {name: i for i, name in enumerate(EGO_FIELDS)}
         self._ped = {name: j for j, name in enumerate(PEDESTRIAN_FIELDS)}
+        names = [*EGO_FIELDS, *PEDESTRIAN_FIELDS * self.k]
+        self._scale_vector = np.array([self.scales[name] for name in names], dtype=np.float32)
 
     def index(self, name: str, pedestrian: int | None = None) -> int:
         """Where field `name` sits: an ego field, or a field of the `pedestrian`-th nearest slot."""
@@ -210,19 +216,17 @@ class ObservationLayout:
         values += [0.0] * (len(PEDESTRIAN_FIELDS) * (self.k - len(nearest)))
         return np.array(values, dtype=np.float32)
 
-    def decode(self, obs: np.ndarray) -> ObservedScene:
-        """`obs` in SI units; the values keep the observation's float32 precision."""
-        ego = {name: obs[i] * self.scales[name] for name, i in self._ego.items()}
-        slots = obs[len(EGO_FIELDS) :].reshape(self.k, len(PEDESTRIAN_FIELDS))
-        col = {name: slots[:, j] * self.scales[name] for name, j in self._ped.items()}
-        pedestrians = [
-            ObservedPedestrian(
-                col["lon"][i], col["lat"][i], col["v_lon"][i], col["v_lat"][i], col["cos_heading"][i],
-                col["sin_heading"][i], bool(col["in_crosswalk"][i] > 0.5), col["tta"][i],
-            )  # fmt: skip
-            for i in np.flatnonzero(col["present"] >= 0.5)
-        ]
-        in_view = bool(obs[self._ego["crosswalk_near"]] < 1.0)
+    def decode(self, obs: np.ndarray, nearest: int | None = None) -> ObservedScene:
+        """`obs` in SI units, with the present pedestrians (at most the `nearest` ones); the values
+        keep the observation's float32 precision."""
+        values = obs * self._scale_vector  # each entry times its scale, in float32
+        ego, present = self._ego, self._ped["present"]
+        pedestrians = []
+        for row in values[len(EGO_FIELDS) :].reshape(self.k, len(PEDESTRIAN_FIELDS))[:nearest]:
+            if row[present] >= 0.5:
+                _, lon, lat, v_lon, v_lat, cos_h, sin_h, in_crosswalk, tta = row  # PEDESTRIAN_FIELDS
+                pedestrians.append(ObservedPedestrian(lon, lat, v_lon, v_lat, cos_h, sin_h, bool(in_crosswalk > 0.5), tta))
         return ObservedScene(
-            ego["ego_speed"], ego["ego_accel"], in_view, ego["crosswalk_near"], ego["crosswalk_far"], pedestrians
-        )
+            values[ego["ego_speed"]], values[ego["ego_accel"]], bool(obs[ego["crosswalk_near"]] < 1.0),
+            values[ego["crosswalk_near"]], values[ego["crosswalk_far"]], pedestrians,
+        )  # fmt: skip

@@ -89,3 +89,23 @@ def test_heading_relative_encoding():
     from_left = slot(build_observation(snapshot([ped(heading=-math.pi / 2)]), CONFIG), 0)
     assert from_right[6] == pytest.approx(1.0) and from_left[6] == pytest.approx(-1.0)
     assert from_right[5] == pytest.approx(0.0, abs=1e-6) and from_left[5] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("k", [1, 4, 7])
+def test_decode_reads_back_every_field_by_name(k):
+    config = resolve_config({"observation": {"pedestrians": k}})
+    layout = ObservationLayout(config)
+    peds = [ped(pid=f"p{i}", lon=5.0 + 7 * i, lat=1.5 - i, v_lon=0.2, v_lat=-1.1, heading=0.3 * i) for i in range(k + 1)]
+    snap = snapshot(peds, s=100.0, speed=9.0, accel=-2.0)
+    scene = layout.decode(layout.encode(snap))
+    assert (scene.ego_speed, scene.ego_accel) == pytest.approx((9.0, -2.0))
+    assert scene.crosswalk_in_view and (scene.crosswalk_near, scene.crosswalk_far) == pytest.approx((18.0, 22.0))
+    assert len(scene.pedestrians) == k  # the k nearest of k + 1
+    for decoded, p in zip(scene.pedestrians, peds):
+        assert (decoded.lon, decoded.lat, decoded.v_lon, decoded.v_lat) == pytest.approx((p.lon, p.lat, p.v_lon, p.v_lat), abs=1e-4)
+        assert (decoded.cos_heading, decoded.sin_heading) == pytest.approx((math.cos(p.heading_rel), math.sin(p.heading_rel)), abs=1e-6)
+        assert decoded.tta == pytest.approx(p.lon / 9.0, abs=1e-4)
+        assert decoded.in_crosswalk == (118.0 <= 100.0 + p.lon <= 122.0)  # the crosswalk's extent
+    assert any(d.in_crosswalk for d in scene.pedestrians) == (k >= 3)  # lon 19: the third pedestrian
+    assert layout.index("tta", k - 1) == layout.size - 1 and len(layout.names()) == layout.size
+    assert layout.decode(layout.encode(snapshot([], s=190.0))).crosswalk_in_view is False

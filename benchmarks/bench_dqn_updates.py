@@ -1,5 +1,6 @@
-"""DQN trainer throughput: gradient updates/s of hcdqn's DQN against stable-baselines3's DQN,
-same hyperparameters, same env (crosswalk-v0), same run. Needs the bench extra:
+"""DQN trainer throughput: gradient updates/s of hcdqn's DQN (standard torch modules, autograd and
+torch.optim) against stable-baselines3's DQN, same network and hyperparameters, same env
+(crosswalk-v0), same run. Needs the bench extra:
 pip install 'hcdqn[bench]'.
 
     python benchmarks/bench_dqn_updates.py [--updates 3000] [--hidden 64,64] [--batch 64]
@@ -100,7 +101,7 @@ def main() -> None:
     for name, (u, loop) in med.items():
         print(f"  {name:20s} {u:14.1f} {loop:14.1f}")
     print(f"ratio hcdqn / SB3: updates only {med['hcdqn'][0] / med['stable-baselines3'][0]:.2f}x, "
-          f"training loop {med['hcdqn'][1] / med['stable-baselines3'][1]:.2f}x (target >= 2x)")
+          f"training loop {med['hcdqn'][1] / med['stable-baselines3'][1]:.2f}x (target: updates only >= 1.5x)")
 
 
 if __name__ == "__main__":

@@ -56,6 +56,8 @@ EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i,
 # experiments checkpoint (with the replay buffer, for --resume) and validate every 10,000 steps
 EXPERIMENT_DQN_DEFAULTS = {"checkpoint_interval": 10_000, "save_buffer": True, "validation_interval": 10_000}
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
+RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recipes, disjoint from both
+EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,8 @@ class ExperimentSpec(Settings):
     qlearning: dict = setting({}, "table")
     variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}}], learning agents only")
     validation_episodes: int = setting(30, "int", 0, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
+    episode_seeds: str = setting("evaluation", "str", choices=tuple(EPISODE_SEED_BASES),
+                                 help="validation: evaluate on seeds 3,000,000 + i, to choose a recipe without the evaluation seeds")  # fmt: skip
     description: str = setting("", "str")
 
     def check(self) -> None:
@@ -282,9 +286,10 @@ def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None,
 
 def evaluate(
     policy, env_id: str, config: dict, episodes: int, native: bool = False, cell_dir: Path | None = None,
-    video_dir: Path | None = None,
+    video_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE,
 ) -> list[dict]:
-    """Greedy evaluation over the shared evaluation seeds; `video_dir` records the first episode."""
+    """Greedy evaluation over the shared evaluation seeds (episode i: `seed_base` + i); `video_dir`
+    records the first episode."""
     env = make_env(env_id, config, native, render_mode="rgb_array" if video_dir else None)
     if video_dir:
         env = record_video(env, video_dir, episodes=1, name_prefix=env_id)
@@ -293,7 +298,7 @@ def evaluate(
         visits = np.zeros((discretiser.n_states, int(env.action_space.n)), dtype=np.int64)
         results, trajectory = [], []
         for i in range(episodes):
-            results.append(run_episode(env, policy, EVAL_SEED_BASE + i, trajectory if i == 0 else None, visits, discretiser))
+            results.append(run_episode(env, policy, seed_base + i, trajectory if i == 0 else None, visits, discretiser))
     finally:
         env.close()
     if cell_dir is not None:
@@ -327,7 +332,8 @@ def run_cell(
     episode_rows = []
     for eval_env in cell.eval_envs:
         eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
-        results = evaluate(policy, eval_env, eval_config, spec.eval_episodes, cell.agent == "native", cell_dir)
+        seed_base = EPISODE_SEED_BASES[spec.episode_seeds]
+        results = evaluate(policy, eval_env, eval_config, spec.eval_episodes, cell.agent == "native", cell_dir, seed_base=seed_base)
         episode_rows += cell.episode_rows(eval_env, results)
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
 
@@ -373,7 +379,7 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
     asynchronous = BACKENDS[cell.env_id] == "sumo"
     with contextlib.ExitStack() as cleanup:  # every env closed, and the log, whatever fails first
         cleanup.callback(log.file.close)
-        envs = make_vector_env([lambda: make_env(cell.env_id, config)], asynchronous=asynchronous)
+        envs = make_vector_env([lambda: make_env(cell.env_id, config)] * cfg.num_envs, asynchronous=asynchronous)
         cleanup.callback(envs.close)
         validation_env = make_env(cell.env_id, config)
         cleanup.callback(validation_env.close)

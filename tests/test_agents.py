@@ -3,10 +3,12 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from hcdqn.agents.dqn import (
     DQNAgent,
     DQNConfig,
+    DuelingQNetwork,
     QNetwork,
     ReplayBuffer,
     epsilon_at,
@@ -14,7 +16,6 @@ from hcdqn.agents.dqn import (
     td_targets,
     train,
 )
-from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
 from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
 from hcdqn.errors import ConfigError
@@ -109,8 +110,8 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
         DQNAgent.load(tmp_path / "missing.pt")
     state = torch.load(tmp_path / "ok.pt", weights_only=False)
-    torch.save({**state, "format": "hcdqn-dqn-1"}, tmp_path / "old.pt")
-    with pytest.raises(ConfigError, match="format hcdqn-dqn-1 is from another hcdqn version; allowed: hcdqn-dqn-2"):
+    torch.save({**state, "format": "hcdqn-dqn-2"}, tmp_path / "old.pt")  # the flat-parameter format
+    with pytest.raises(ConfigError, match="format hcdqn-dqn-2 is from another hcdqn version; allowed: hcdqn-dqn-3"):
         DQNAgent.load(tmp_path / "old.pt")
 
 
@@ -125,40 +126,73 @@ def test_config_validation_and_schedules():
     exp = DQNConfig(epsilon_schedule="exponential", epsilon_decay=0.01)
     assert epsilon_at(exp, 100) == pytest.approx(0.05 + 0.95 * np.exp(-1))
     sig = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(activation="sigmoid", optimizer="sgd"))
-    assert isinstance(sig.optimizer, torch.optim.SGD) and sig.q.activation == "sigmoid"
+    assert isinstance(sig.optimizer, torch.optim.SGD) and isinstance(sig.q[1], nn.Sigmoid)
 
 
-@pytest.mark.parametrize("activation", ["relu", "tanh", "sigmoid"])
-@pytest.mark.parametrize("loss", ["huber", "mse"])
-def test_hand_written_td_gradient_matches_autograd(activation, loss):
-    torch.manual_seed(0)
-    net = QNetwork(10, 4, (16, 8), activation)
-    obs, actions, target = torch.randn(32, 10), torch.randint(0, 4, (32,)), 3 * torch.randn(32)  # errors beyond 1
-    value, q_taken = net.td_gradient(obs, actions, target, loss)
-    manual = net.flat.grad.clone()
-    net.flat.grad = None
-    q = net(obs).gather(1, actions.unsqueeze(1)).squeeze(1)
-    reference = F.smooth_l1_loss(q, target) if loss == "huber" else F.mse_loss(q, target)
-    reference.backward()
-    assert torch.allclose(manual, net.flat.grad, atol=1e-6) and manual.abs().sum() > 0
-    assert float(value) == pytest.approx(reference.item()) and torch.allclose(q_taken, q.detach())
+def test_checkpoint_networks_are_plain_torch_modules(tmp_path):
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(hidden_sizes=(16, 8), activation="tanh"))
+    agent.save(tmp_path / "a.pt")
+    state = torch.load(tmp_path / "a.pt", weights_only=False)
+    plain = nn.Sequential(nn.Linear(6, 16), nn.Tanh(), nn.Linear(16, 8), nn.Tanh(), nn.Linear(8, 2))
+    plain.load_state_dict(state["q"])
+    probes = torch.eye(6)
+    assert torch.equal(plain(probes), agent.q(probes)) and isinstance(agent.q, nn.Sequential)
+    assert set(state["optimizer"]) == {"state", "param_groups"}  # torch.optim.Adam's own state_dict
 
 
-def test_flat_adam_matches_torch_adam():
-    torch.manual_seed(0)
-    ours = torch.randn(50, requires_grad=True)
-    reference = ours.detach().clone().requires_grad_(True)
-    flat = FlatAdam(ours, lr=1e-2, betas=(0.8, 0.99), eps=1e-6)
-    torch_adam = torch.optim.Adam([reference], lr=1e-2, betas=(0.8, 0.99), eps=1e-6)
-    for _ in range(20):
-        grad = torch.randn(50)
-        ours.grad, reference.grad = grad.clone(), grad.clone()
-        flat.step()
-        torch_adam.step()
-    assert torch.allclose(ours, reference, atol=1e-6) and not torch.allclose(ours, reference.new_zeros(50))
-    restored = FlatAdam(torch.zeros(50, requires_grad=True), lr=1.0)
-    restored.load_state_dict(flat.state_dict())
-    assert restored.steps == 20 and restored.lr == 1e-2 and torch.equal(restored.exp_avg_sq, flat.exp_avg_sq)
+@pytest.mark.parametrize("optimizer, kernel", [("adam", "foreach"), ("adam", "for-loop"), ("adam", "fused"), ("sgd", "foreach")])
+def test_update_is_torch_optim_on_the_td_loss(optimizer, kernel):
+    """One update equals a hand-made step of torch.optim on the same batch and Huber TD loss."""
+    cfg = DQNConfig(hidden_sizes=(16,), optimizer=optimizer, adam_implementation=kernel, batch_size=32, double_dqn=True)
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg)
+    rng = np.random.default_rng(0)
+    n = 200
+    obs, next_obs = rng.random((n, 6), dtype=np.float32), rng.random((n, 6), dtype=np.float32)
+    agent.buffer.add(obs, next_obs, rng.integers(0, 2, n), rng.normal(size=n), rng.random(n) < 0.2)
+    reference = QNetwork(6, 2, (16,))
+    reference.load_state_dict(agent.q.state_dict())
+    reference_opt = (torch.optim.Adam if optimizer == "adam" else torch.optim.SGD)(
+        reference.parameters(), **({"lr": cfg.learning_rate} if optimizer == "adam" else {"lr": cfg.learning_rate, "momentum": 0.9})
+    )
+    state = agent.buffer.generator.get_state()
+    batch = agent.buffer.sample(32)
+    agent.buffer.generator.set_state(state)  # the update draws the same batch
+    b_obs, b_actions, b_rewards, b_next, b_terminated = batch
+    with torch.no_grad():
+        target = td_targets(b_rewards, agent.target(b_next), b_terminated, cfg.gamma, reference(b_next))
+    loss = F.smooth_l1_loss(reference(b_obs).gather(1, b_actions[:, None]).squeeze(1), target)
+    loss.backward()
+    nn.utils.clip_grad_norm_(reference.parameters(), cfg.max_grad_norm)
+    reference_opt.step()
+    agent_loss, _ = agent.update()
+    assert float(agent_loss) == pytest.approx(loss.item(), rel=1e-6)
+    for ours, theirs in zip(agent.q.parameters(), reference.parameters()):
+        assert torch.allclose(ours, theirs, atol=1e-6)
+    assert not torch.equal(agent.q[0].weight, agent.target[0].weight)  # the target net is not stepped
+
+
+def test_dueling_network_learns_the_chain_like_a_plain_one():
+    """The same chain and budget: both reach the end greedily, and the dueling Q-values have the
+    form V + A - mean(A)."""
+    env = Chain()
+    results = {}
+    for dueling in (False, True):
+        cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
+                        exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, dueling=dueling)  # fmt: skip
+        agent = train(make_vector_env([Chain]), cfg)
+        obs, _ = env.reset()
+        for steps in range(1, 8):
+            obs, reward, terminated, _, _ = env.step(agent.act(obs))
+            if terminated:
+                break
+        results[dueling] = (terminated, steps, agent.q_values(np.eye(6, dtype=np.float32)))
+    assert results[False][:2] == results[True][:2] == (True, 5)  # five moves right, no wasted step
+    plain, dueling_q = results[False][2], results[True][2]
+    assert np.all(dueling_q[:5, 1] > dueling_q[:5, 0]) and np.all(plain[:5, 1] > plain[:5, 0])
+    net = DuelingQNetwork(6, 2, (32,))
+    x = torch.eye(6)
+    h = net.body(x)
+    assert torch.allclose(net(x), net.value(h) + net.advantage(h) - net.advantage(h).mean(1, keepdim=True))
 
 
 def test_replay_buffer_ring_and_sampling():
@@ -166,8 +200,14 @@ def test_replay_buffer_ring_and_sampling():
     for i in range(6):
         buf.add(np.full((1, 2), i), np.full((1, 2), i + 1), [i % 2], [float(i)], [0.0])
     assert buf.size == 4 and sorted(buf.rewards.tolist()) == [2.0, 3.0, 4.0, 5.0]
+    buf.add(np.full((3, 2), 9), np.full((3, 2), 10), [0, 1, 0], [9.0] * 3, [1.0] * 3)  # a vector env's step
+    assert buf.size == 4 and buf.pos == 1 and sorted(buf.rewards.tolist()) == [5.0, 9.0, 9.0, 9.0]
     obs, actions, rewards, next_obs, terminated = buf.sample(32)
-    assert obs.shape == (32, 2) and np.all(next_obs[:, 0] == obs[:, 0] + 1)
+    assert isinstance(obs, torch.Tensor) and obs.device == buf.device and obs.shape == (32, 2)
+    assert torch.all(next_obs[:, 0] == obs[:, 0] + 1)
+    restored = ReplayBuffer(4, 2, seed=1)
+    restored.load_state_dict(buf.state_dict())
+    assert all(torch.equal(a, b) for a, b in zip(restored.sample(8), buf.sample(8)))  # same contents, same draws
 
 
 def test_qlearning_converges_on_a_tiny_mdp():
@@ -239,3 +279,26 @@ def test_dqn_trains_on_a_vector_env_of_subprocess_sumo_workers():
         envs.close()
     assert agent.step == 600 and agent.updates > 0 and agent.buffer.size == 600
     assert logs and all(log.length > 0 for log in logs)
+
+
+def test_replay_buffer_device_path_stores_the_same_as_the_host_path():
+    """The cuda path (torch writes, no numpy views), exercised on the CPU."""
+    host, device = ReplayBuffer(8, 3, seed=0), ReplayBuffer(8, 3, seed=0)
+    device._host = None
+    rng = np.random.default_rng(1)
+    for n in (1, 3, 5, 2):
+        batch = (rng.random((n, 3), dtype=np.float32), rng.random((n, 3), dtype=np.float32), rng.integers(0, 4, n),
+                 rng.normal(size=n), rng.random(n) < 0.5)  # fmt: skip
+        host.add(*batch)
+        device.add(*batch)
+    assert host.size == device.size == 8 and host.pos == device.pos == 3
+    assert all(torch.equal(a, b) for a, b in zip(host.sample(16), device.sample(16)))
+
+
+def test_auto_device_and_validation_once_per_interval():
+    calls = []
+    cfg = DQNConfig(total_steps=1000, learning_starts=100, hidden_sizes=(8,), validation_interval=500, device="auto")
+    agent = train(make_vector_env([Chain]), cfg, validate=lambda a: calls.append(a.step) or 0.0)
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert agent.device.type == agent.buffer.device.type == next(agent.q.parameters()).device.type == expected
+    assert calls == [500, 1000]  # the final network is not validated a second time

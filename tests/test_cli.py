@@ -90,3 +90,20 @@ def test_shipped_experiment_specs_are_valid():
     assert {"paper_table2.toml", "svo_sweep.toml", "hyperparams.toml", "transfer.toml"} <= {p.name for p in specs}
     for path in specs:
         assert load_spec(path).expand()
+
+
+def test_validation_episode_seeds_are_other_episodes(tmp_path):
+    """A spec's episode_seeds = "validation" evaluates on seeds disjoint from the evaluation's."""
+    from hcdqn.engines import run_experiment
+    from hcdqn.experiment import ExperimentSpec
+
+    frames = {}
+    for seeds in ("evaluation", "validation"):
+        spec = ExperimentSpec(agents=["constant"], svo=[45.0], eval_episodes=3, episode_seeds=seeds)
+        run_experiment(spec, tmp_path / seeds, show_progress=False)
+        frames[seeds] = pd.read_csv(tmp_path / seeds / "episodes.csv")
+    metrics = ["episode_length_s", "ped_wait_s", "min_distance_m"]
+    assert len(frames["evaluation"]) == len(frames["validation"]) == 3
+    assert not frames["evaluation"][metrics].equals(frames["validation"][metrics])
+    with pytest.raises(Exception, match="episode_seeds = 'test' is invalid; allowed: one of 'evaluation', 'validation'"):
+        ExperimentSpec(episode_seeds="test")

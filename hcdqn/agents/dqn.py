@@ -1,9 +1,11 @@
-"""DQN with the SVO reward, in the style of CleanRL's dqn.py.
+"""DQN with the SVO reward, in the style of CleanRL's dqn.py, on standard PyTorch.
 
 The env supplies the (SVO-mixed) reward; this module knows only gymnasium
 spaces. Hyperparameters live in ``DQNConfig``; ``train`` reads top to bottom:
 act epsilon-greedily, store, sample, compute the TD target, step the optimizer,
-update the target network.
+update the target network. The Q-network is an ordinary ``nn.Module`` (an MLP, or
+a dueling one), trained with autograd and ``torch.optim``; the replay buffer and
+the update live on ``device`` (``auto``: cuda when there is one).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 import os
 import random
 import tempfile
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -22,16 +24,13 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from hcdqn.agents.flat_adam import FlatAdam
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, schema_of, setting
 
-CHECKPOINT_FORMAT = "hcdqn-dqn-2"  # 2: one flat parameter per network, FlatAdam state
+CHECKPOINT_FORMAT = "hcdqn-dqn-3"  # 3: torch state_dicts of standard modules and of a torch.optim optimizer
 CHECKPOINT_KEYS = ("obs_shape", "n_actions", "config", "q", "target", "optimizer", "step", "updates", "episodes", "rng", "buffer")
-ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "sigmoid": torch.sigmoid}
-# each activation's derivative, written with its output h
-ACTIVATION_SLOPES = {"relu": lambda h: h > 0, "tanh": lambda h: 1.0 - h * h, "sigmoid": lambda h: h * (1.0 - h)}
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "sigmoid": nn.Sigmoid}
 
 
 BIG = 10**12
@@ -47,7 +46,9 @@ class DQNConfig(Settings):
     gamma: float = setting(0.99, "float", 0.0, 1.0)
     hidden_sizes: tuple[int, ...] = setting((128, 128), "ints", 1, 65_536)
     activation: str = setting("relu", "str", choices=tuple(ACTIVATIONS), help="sigmoid is the seed paper's")
+    dueling: bool = setting(False, "bool", help="a value and an advantage head (Wang et al. 2016)")
     optimizer: str = setting("adam", "str", choices=("adam", "sgd"))
+    adam_implementation: str = setting("fused", "str", choices=("fused", "foreach", "for-loop"), help="torch.optim.Adam's kernel")
     adam_beta1: float = setting(0.9, "float", 0.0, 0.999999, help="the seed paper's momentum")
     adam_beta2: float = setting(0.999, "float", 0.0, 0.999999)
     adam_eps: float = setting(1e-8, "float", 0.0, 1.0)
@@ -69,8 +70,10 @@ class DQNConfig(Settings):
     epsilon_decay: float = setting(1e-4, "float", 0.0, 1e3, help="exponential: eps = end + (start - end) exp(-decay * step)")
     max_grad_norm: float = setting(10.0, "float", 1e-9, 1e9)
     seed: int = setting(0, "int", 0, 2**32 - 1)
-    device: str = setting("cpu", "str", choices=("cpu", "cuda", "auto"))
+    device: str = setting("cpu", "str", choices=("cpu", "cuda", "auto"), help="auto: cuda if available")
     torch_threads: int = setting(1, "int", 1, 1024)
+    compile: bool = setting(False, "bool", help="torch.compile the update")
+    num_envs: int = setting(1, "int", 1, 256, help="envs per learner (experiments; train takes any vector env)")
     checkpoint_interval: int = setting(0, "int", 0, BIG, help="env steps between checkpoints; 0 = only at the end")
     save_buffer: bool = setting(False, "bool", help="include the replay buffer in checkpoints (for exact resume)")
     validation_interval: int = setting(0, "int", 0, BIG, help="env steps between greedy validations; 0 = none")
@@ -85,132 +88,98 @@ class DQNConfig(Settings):
 DQN_SCHEMA = schema_of(DQNConfig)
 
 
-class QNetwork(nn.Module):
-    """An MLP from observations to one Q-value per action.
+class QNetwork(nn.Sequential):
+    """An MLP from observations to one Q-value per action: Linear and activation layers, so its
+    ``state_dict`` loads into a plain ``nn.Sequential`` of the same layers."""
 
-    Every weight and bias is a view into one flat parameter, so gradient clipping and the
-    optimizer step each touch a single tensor. ``td_gradient`` runs the backward pass by hand
-    (a few matrix products): for networks this small, autograd's bookkeeping costs more on a
-    CPU than the arithmetic. Tests check it against autograd."""
+    def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
+        width = hidden_sizes[-1] if hidden_sizes else obs_dim
+        super().__init__(*mlp_layers(obs_dim, hidden_sizes, activation), nn.Linear(width, n_actions))
+
+
+class DuelingQNetwork(nn.Module):
+    """Q(s, a) = V(s) + A(s, a) - mean_a A(s, a) over a shared MLP body (Wang et al. 2016)."""
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
         super().__init__()
-        self.activation = activation
-        widths = [obs_dim, *hidden_sizes, n_actions]
-        self.shapes = list(zip(widths[1:], widths[:-1]))  # (out, in) of each layer
-        self.flat = nn.Parameter(torch.empty(sum(out * inp + out for out, inp in self.shapes)))
-        self._views = {}  # data_ptr -> layer views, see `layers`
-        with torch.no_grad():  # nn.Linear's initialisation, layer by layer
-            for (weight, bias), (_, inp) in zip(self.split(self.flat), self.shapes):
-                nn.init.kaiming_uniform_(weight, a=math.sqrt(5))
-                nn.init.uniform_(bias, -1 / math.sqrt(inp), 1 / math.sqrt(inp))
-
-    def split(self, flat: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """(weight, bias) of each layer as views into `flat` (the parameter or its gradient)."""
-        views, k = [], 0
-        for out, inp in self.shapes:
-            views.append((flat[k : k + out * inp].view(out, inp), flat[k + out * inp : k + out * inp + out]))
-            k += out * inp + out
-        return views
-
-    def layers(self, flat: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
-        """(weight, weight transposed, bias) views into `flat` outside autograd; cached, since
-        slicing and transposing cost as much as a small matmul."""
-        key = flat.data_ptr()
-        if key not in self._views:
-            if len(self._views) >= 2:  # the parameter and its gradient; a new gradient replaced the old
-                self._views.clear()
-            self._views[key] = [(weight, weight.t(), bias) for weight, bias in self.split(flat.detach())]
-        return self._views[key]
-
-    def _apply(self, fn, *args, **kwargs):  # .to(device) and friends move the storage
-        self._views = {}
-        return super()._apply(fn, *args, **kwargs)
+        self.body = nn.Sequential(*mlp_layers(obs_dim, hidden_sizes, activation))
+        width = hidden_sizes[-1] if hidden_sizes else obs_dim
+        self.value, self.advantage = nn.Linear(width, 1), nn.Linear(width, n_actions)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.flat.requires_grad and torch.is_grad_enabled():  # autograd: fresh views in the graph
-            return self._run([(w, w.t(), b) for w, b in self.split(self.flat)], x)
-        return self._run(self.layers(self.flat), x)
+        h = self.body(x)
+        advantage = self.advantage(h)
+        return self.value(h) + advantage - advantage.mean(dim=1, keepdim=True)
 
-    def _run(self, layers, x: torch.Tensor, inputs: list | None = None) -> torch.Tensor:
-        """The forward pass; with `inputs`, keep each layer's input for the backward pass."""
-        last = len(layers) - 1
-        for j, (_, weight_t, bias) in enumerate(layers):
-            if inputs is not None:
-                inputs.append(x)
-            x = torch.addmm(bias, x, weight_t)
-            if j < last:
-                x = ACTIVATIONS[self.activation](x)
-        return x
 
-    def td_gradient(self, obs, actions, target, loss: str = "huber") -> tuple[torch.Tensor, torch.Tensor]:
-        """Set ``flat.grad`` to the gradient of the mean TD loss between Q(obs, actions) and
-        `target`; return (loss, Q(obs, actions)). Detached views: autograd records nothing."""
-        layers, inputs = self.layers(self.flat), []
-        q = self._run(layers, obs, inputs)
-        q_taken = q.gather(1, actions.unsqueeze(1)).squeeze(1)
-        error = q_taken - target
-        if loss == "huber":  # smooth L1 with beta = 1
-            value, d_q = F.smooth_l1_loss(q_taken, target), error.clamp(-1.0, 1.0)
-        else:
-            value, d_q = F.mse_loss(q_taken, target), 2.0 * error
-        # backward: d(loss)/d(q) is nonzero only at the taken actions
-        d_out = torch.zeros_like(q).scatter_(1, actions.unsqueeze(1), d_q.div_(len(obs)).unsqueeze(1))
-        if self.flat.grad is None:
-            self.flat.grad = torch.zeros_like(self.flat)
-        grads = self.layers(self.flat.grad)
-        for j in range(len(layers) - 1, -1, -1):
-            torch.mm(d_out.t(), inputs[j], out=grads[j][0])
-            torch.sum(d_out, 0, out=grads[j][2])
-            if j:  # through the weights, then the activation, written with its output
-                d_out = d_out @ layers[j][0]
-                d_out *= ACTIVATION_SLOPES[self.activation](inputs[j])
-        return value, q_taken
+def mlp_layers(obs_dim: int, hidden_sizes, activation: str) -> list[nn.Module]:
+    layers, width = [], obs_dim
+    for size in hidden_sizes:
+        layers += [nn.Linear(width, size), ACTIVATIONS[activation]()]
+        width = size
+    return layers
+
+
+def make_q_network(obs_dim: int, n_actions: int, cfg: DQNConfig) -> nn.Module:
+    network = DuelingQNetwork if cfg.dueling else QNetwork
+    return network(obs_dim, n_actions, cfg.hidden_sizes, cfg.activation)
 
 
 class ReplayBuffer:
-    """A preallocated numpy ring of transitions. ``terminated`` excludes truncation,
-    so truncated transitions still bootstrap from their next observation."""
+    """A preallocated ring of transitions, as torch tensors on the learner's device (sampled
+    there, with no copy to or from the host on cuda). ``terminated`` excludes truncation, so
+    truncated transitions still bootstrap from their next observation."""
 
-    def __init__(self, capacity: int, obs_dim: int, seed: int = 0) -> None:
-        self.capacity = capacity
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.actions = np.zeros(capacity, dtype=np.int64)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.terminated = np.zeros(capacity, dtype=np.float32)
+    FIELDS = ("obs", "next_obs", "actions", "rewards", "terminated")
+
+    def __init__(self, capacity: int, obs_dim: int, seed: int = 0, device: str | torch.device = "cpu") -> None:
+        self.capacity, self.device = capacity, torch.device(device)
+        shapes = {"obs": (capacity, obs_dim), "next_obs": (capacity, obs_dim)}
+        dtypes = {"actions": torch.int64}
+        for name in self.FIELDS:
+            setattr(self, name, torch.zeros(shapes.get(name, (capacity,)), dtype=dtypes.get(name, torch.float32), device=self.device))
+        # on the CPU, numpy views of the same memory: a transition is stored without a torch call
+        self._host = {name: getattr(self, name).numpy() for name in self.FIELDS} if self.device.type == "cpu" else None
         self.pos = 0
         self.size = 0
-        self.rng = np.random.default_rng(seed)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
 
     def add(self, obs, next_obs, actions, rewards, terminated) -> None:
         """Add a batch of transitions (one per env)."""
-        for i in range(len(actions)):
-            j = self.pos
-            self.obs[j], self.next_obs[j] = obs[i], next_obs[i]
-            self.actions[j], self.rewards[j], self.terminated[j] = actions[i], rewards[i], terminated[i]
-            self.pos = (self.pos + 1) % self.capacity
-            self.size = min(self.size + 1, self.capacity)
+        n = len(actions)
+        slots = (self.pos + np.arange(n)) % self.capacity
+        batch = {"obs": obs, "next_obs": next_obs, "actions": actions, "rewards": rewards, "terminated": terminated}
+        for name, values in batch.items():
+            if self._host is not None:
+                self._host[name][slots] = values
+            else:
+                getattr(self, name)[torch.as_tensor(slots, device=self.device)] = torch.as_tensor(
+                    np.asarray(values), dtype=getattr(self, name).dtype
+                ).to(self.device, non_blocking=True)
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
 
-    def sample(self, batch_size: int) -> tuple[np.ndarray, ...]:
-        idx = (self.rng.random(batch_size) * self.size).astype(np.intp)  # uniform; faster than integers()
+    def sample(self, batch_size: int) -> tuple[torch.Tensor, ...]:
+        """(obs, actions, rewards, next_obs, terminated), uniformly with replacement."""
+        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator, device=self.device)
         return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
 
     def state_dict(self) -> dict:
         n = self.size
         return {
-            **{name: getattr(self, name)[:n].copy() for name in ("obs", "next_obs", "actions", "rewards", "terminated")},
+            **{name: getattr(self, name)[:n].cpu().clone() for name in self.FIELDS},
             "pos": self.pos,
-            "size": self.size,
-            "rng": self.rng.bit_generator.state,
+            "size": n,
+            "generator": self.generator.get_state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
         n = state["size"]
-        for name in ("obs", "next_obs", "actions", "rewards", "terminated"):
-            getattr(self, name)[:n] = state[name][:n]
+        for name in self.FIELDS:
+            getattr(self, name)[:n] = torch.as_tensor(state[name][:n]).to(self.device)
         self.pos, self.size = state["pos"], n
-        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
 
 
 def td_targets(rewards, next_q_target, terminated, gamma, next_q_online=None) -> torch.Tensor:
@@ -223,11 +192,6 @@ def td_targets(rewards, next_q_target, terminated, gamma, next_q_online=None) ->
     return torch.addcmul(rewards, 1.0 - terminated, next_value, value=gamma)
 
 
-def clip_grad_norm(grad: torch.Tensor, max_norm: float) -> None:
-    """Scale `grad` in place to norm at most `max_norm` (torch's clip_grad_norm_ formula, for one tensor)."""
-    grad.mul_(torch.clamp(max_norm / (torch.linalg.vector_norm(grad) + 1e-6), max=1.0))
-
-
 def epsilon_at(cfg: DQNConfig, step: int) -> float:
     if cfg.epsilon_schedule == "exponential":
         return cfg.epsilon_end + (cfg.epsilon_start - cfg.epsilon_end) * math.exp(-cfg.epsilon_decay * step)
@@ -238,6 +202,13 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+
+
+def make_optimizer(params, cfg: DQNConfig) -> torch.optim.Optimizer:
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(params, lr=cfg.learning_rate, momentum=cfg.sgd_momentum)
+    kernel = {"foreach": {"foreach": True}, "fused": {"fused": True}, "for-loop": {"foreach": False}}[cfg.adam_implementation]
+    return torch.optim.Adam(params, lr=cfg.learning_rate, betas=(cfg.adam_beta1, cfg.adam_beta2), eps=cfg.adam_eps, **kernel)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -259,14 +230,15 @@ class DQNAgent:
         self.obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         self.device = resolve_device(cfg.device)
         seed_everything(cfg.seed)
-        self.q = QNetwork(self.obs_dim, self.n_actions, cfg.hidden_sizes, cfg.activation).to(self.device)
-        self.target = QNetwork(self.obs_dim, self.n_actions, cfg.hidden_sizes, cfg.activation).to(self.device)
+        self.q = make_q_network(self.obs_dim, self.n_actions, cfg).to(self.device)
+        self.target = make_q_network(self.obs_dim, self.n_actions, cfg).to(self.device)
         self.target.load_state_dict(self.q.state_dict())
-        if cfg.optimizer == "adam":
-            self.optimizer = FlatAdam(self.q.flat, cfg.learning_rate, (cfg.adam_beta1, cfg.adam_beta2), cfg.adam_eps)
-        else:
-            self.optimizer = torch.optim.SGD([self.q.flat], lr=cfg.learning_rate, momentum=cfg.sgd_momentum)
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed)
+        self.target.requires_grad_(False)
+        self.q_params = list(self.q.parameters())
+        self.optimizer = make_optimizer(self.q_params, cfg)
+        self.loss_fn = F.smooth_l1_loss if cfg.loss == "huber" else F.mse_loss
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device)
+        self._update_step = torch.compile(self._td_step) if cfg.compile else self._td_step
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0  # env steps so far
         self.updates = 0
@@ -277,9 +249,9 @@ class DQNAgent:
     def epsilon(self) -> float:
         return epsilon_at(self.cfg, self.step)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.from_numpy(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)).to(self.device)
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim), device=self.device)
         return self.q(x).cpu().numpy()
 
     def act(self, obs: np.ndarray, epsilon: float = 0.0) -> np.ndarray | int:
@@ -292,29 +264,32 @@ class DQNAgent:
         return actions if np.ndim(obs) > 1 else int(actions[0])
 
     def update(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """One gradient step on a sampled batch; returns (loss, Q of the taken actions) as tensors."""
-        cfg, dev = self.cfg, self.device
-        obs, actions, rewards, next_obs, terminated = self.buffer.sample(cfg.batch_size)
-        obs_t, actions_t, rewards_t, next_obs_t, terminated_t = (
-            torch.from_numpy(a).to(dev) for a in (obs, actions, rewards, next_obs, terminated)
-        )
-        with torch.no_grad():
-            online_next = self.q(next_obs_t) if cfg.double_dqn else None
-            target = td_targets(rewards_t, self.target(next_obs_t), terminated_t, cfg.gamma, online_next)
-        loss, q_taken = self.q.td_gradient(obs_t, actions_t, target, cfg.loss)
-        if cfg.max_grad_norm > 0:
-            clip_grad_norm(self.q.flat.grad, cfg.max_grad_norm)
-        self.optimizer.step()
+        """One gradient step on a sampled batch; returns (loss, Q of the taken actions) as tensors
+        (nothing is copied to the host)."""
+        loss, q_taken = self._update_step(*self.buffer.sample(self.cfg.batch_size))
         self.updates += 1
         return loss, q_taken
+
+    def _td_step(self, obs, actions, rewards, next_obs, terminated) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg = self.cfg
+        with torch.no_grad():
+            online_next = self.q(next_obs) if cfg.double_dqn else None
+            target = td_targets(rewards, self.target(next_obs), terminated, cfg.gamma, online_next)
+        q_taken = self.q(obs).gather(1, actions.unsqueeze(1)).squeeze(1)
+        loss = self.loss_fn(q_taken, target)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.q_params, cfg.max_grad_norm, foreach=True)
+        self.optimizer.step()
+        return loss.detach(), q_taken.detach()
 
     def update_target(self) -> None:
         if self.cfg.target_update == "hard":
             self.target.load_state_dict(self.q.state_dict())
             return
         with torch.no_grad():
-            for p, tp in zip(self.q.parameters(), self.target.parameters()):
-                tp.mul_(1.0 - self.cfg.tau).add_(p, alpha=self.cfg.tau)
+            for p, tp in zip(self.q_params, self.target.parameters()):
+                tp.lerp_(p, self.cfg.tau)
 
     # -- checkpoints ---------------------------------------------------------
     def save(self, path: str | Path, include_buffer: bool | None = None) -> None:
@@ -437,7 +412,7 @@ def train(
     obs, _ = envs.reset(seed=[cfg.seed + agent.episodes * 7919 + i for i in range(n_envs)])
     returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
     losses, qs = [], []
-    last_checkpoint = agent.step
+    last_checkpoint = last_validated = agent.step
     rounds = 0
     while agent.step < cfg.total_steps:
         # 1. act: uniformly at random until learning starts, then epsilon-greedily
@@ -492,10 +467,11 @@ def train(
         # 5. validate, keeping the best network
         if validate and cfg.validation_interval and agent.step % cfg.validation_interval < n_envs:
             _validate(agent, validate, checkpoint_path)
+            last_validated = agent.step
         if checkpoint_path and cfg.checkpoint_interval and agent.step - last_checkpoint >= cfg.checkpoint_interval:
             agent.save(checkpoint_path)
             last_checkpoint = agent.step
-    if validate and cfg.validation_interval:
+    if validate and cfg.validation_interval and last_validated != agent.step:  # the final network, once
         _validate(agent, validate, checkpoint_path)
     if checkpoint_path:
         agent.save(checkpoint_path)

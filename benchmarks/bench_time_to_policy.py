@@ -1,0 +1,189 @@
+"""Time to a safe policy: wall-clock seconds of training plus validation until a prosocial DQN's
+greedy policy reaches at most 1% collisions and at least 95% success over 500 evaluation episodes,
+for hcdqn's DQN and stable-baselines3's, side by side in one run. Needs the bench extra:
+pip install 'hcdqn[bench]'.
+
+    python benchmarks/bench_time_to_policy.py [--env crosswalk-v0] [--seeds 0,1] [--budget 100000]
+
+Both get the same env, network (MLP 128x128, ReLU), hyperparameters (hcdqn's defaults; SB3's DQN
+has no double DQN), epsilon schedule in absolute steps, and recipe: every ``--check-every`` steps,
+30 greedy validation episodes (seeds 2,000,000 + i, timed) keep the best network so far, which is
+then checked against the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed).
+hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
+time (5x its whole run where hcdqn never reached the bar), and then its best figure is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+
+import numpy as np
+import torch
+
+import hcdqn  # noqa: F401
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.errors import require_extra
+from hcdqn.experiment import VALIDATION_SEED_BASE, env_config, evaluate, make_env, run_episode
+from hcdqn.registration import BACKENDS
+
+VALIDATION_EPISODES = 30
+MAX_COLLISIONS, MIN_SUCCESS = 0.01, 0.95
+
+
+class BarReached(Exception):
+    """Ends a run once its best network meets the bar."""
+
+
+class Clock:
+    """Wall time of a run, less the bar checks (which a user would not run)."""
+
+    def __init__(self) -> None:
+        self.start, self.excluded = time.perf_counter(), 0.0
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start - self.excluded
+
+
+class Run:
+    """One library's run: validation, best network, bar checks and the figures they gave."""
+
+    def __init__(self, name: str, env_id: str, config: dict, episodes: int) -> None:
+        self.name, self.env_id, self.config, self.episodes = name, env_id, config, episodes
+        self.clock, self.best_score, self.best_policy = Clock(), -np.inf, None
+        self.checks: list[tuple[int, float, float, float]] = []  # (step, seconds, collision rate, success)
+        self.reached: tuple[int, float] | None = None
+
+    def validate_and_check(self, step: int, policy, snapshot) -> None:
+        env = make_env(self.env_id, self.config)  # a fresh env each time: one libsumo simulation per process
+        try:
+            score = float(np.mean([run_episode(env, policy, VALIDATION_SEED_BASE + i)["return"] for i in range(VALIDATION_EPISODES)]))
+        finally:
+            env.close()
+        if score > self.best_score:
+            self.best_score, self.best_policy = score, snapshot()
+        seconds = self.clock.elapsed()
+        checked = time.perf_counter()
+        results = evaluate(self.best_policy, self.env_id, self.config, self.episodes)
+        self.clock.excluded += time.perf_counter() - checked
+        collisions = float(np.mean([r["collision"] for r in results]))
+        success = float(np.mean([r["success"] for r in results]))
+        self.checks.append((step, seconds, collisions, success))
+        print(f"  {self.name:18s} step {step:7d}  {seconds:7.1f} s  collisions {collisions:6.1%}  success {success:6.1%}", flush=True)
+        if collisions <= MAX_COLLISIONS and success >= MIN_SUCCESS:
+            self.reached = (step, seconds)
+            raise BarReached
+
+    def best_figure(self) -> str:
+        step, seconds, collisions, success = min(self.checks, key=lambda c: (c[2], -c[3]))
+        return f"best {collisions:.1%} collisions, {success:.1%} success (step {step}, {seconds:.0f} s)"
+
+
+def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int) -> Run:
+    run = Run("hcdqn", env_id, config, episodes)
+    cfg = DQNConfig(total_steps=budget, seed=seed, validation_interval=check_every)
+    envs = make_vector_env([lambda: make_env(env_id, config)], asynchronous=BACKENDS[env_id] == "sumo")
+
+    def validate(agent: DQNAgent) -> float:
+        run.validate_and_check(agent.step, agent, lambda: GreedyQ(copy.deepcopy(agent.q)))
+        return run.best_score
+
+    try:
+        train(envs, cfg, validate=validate)
+    except BarReached:
+        pass
+    finally:
+        envs.close()
+    return run
+
+
+class GreedyQ:
+    """A copy of a Q-network, acting greedily."""
+
+    def __init__(self, net: torch.nn.Module) -> None:
+        self.net = net
+
+    @torch.inference_mode()
+    def act(self, obs) -> int:
+        return int(self.net(torch.as_tensor(obs)[None]).argmax())
+
+
+class SB3Policy:
+    """An SB3 model or policy, acting greedily (``predict`` with ``deterministic=True``)."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+
+    def act(self, obs) -> int:
+        return int(self.model.predict(obs, deterministic=True)[0])
+
+
+def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int, time_limit: float) -> Run:
+    require_extra("stable_baselines3", "bench")
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    run = Run("stable-baselines3", env_id, config, episodes)
+    cfg = DQNConfig()
+    steps = 5 * budget  # a step cap it does not reach within its time limit on these envs
+    vec = SubprocVecEnv if BACKENDS[env_id] == "sumo" else DummyVecEnv
+    env = make_vec_env(lambda: make_env(env_id, config), n_envs=1, seed=seed, vec_env_cls=vec,
+                       vec_env_kwargs={"start_method": "spawn"} if vec is SubprocVecEnv else None)  # fmt: skip
+    model = DQN(
+        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+        target_update_interval=cfg.target_update_interval, exploration_initial_eps=cfg.epsilon_start,
+        exploration_final_eps=cfg.epsilon_end, exploration_fraction=cfg.exploration_fraction * budget / steps,
+        max_grad_norm=cfg.max_grad_norm, policy_kwargs={"net_arch": list(cfg.hidden_sizes), "activation_fn": torch.nn.ReLU},
+        seed=seed, device="cpu", verbose=0,
+    )  # fmt: skip
+
+    class Checks(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % check_every:
+                return True
+            run.validate_and_check(self.num_timesteps, SB3Policy(model), lambda: SB3Policy(copy.deepcopy(model.policy)))
+            return run.clock.elapsed() < time_limit
+
+    try:
+        model.learn(steps, callback=Checks())
+    except BarReached:
+        pass
+    finally:
+        env.close()
+    return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="crosswalk-v0")
+    parser.add_argument("--seeds", default="0,1")
+    parser.add_argument("--budget", type=int, default=100_000, help="hcdqn's step budget")
+    parser.add_argument("--check-every", type=int, default=10_000)
+    parser.add_argument("--episodes", type=int, default=500)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    config = env_config(args.env, {}, 45.0)
+    print(f"time to <= 1% collisions and >= 95% success over {args.episodes} episodes, prosocial DQN on {args.env}")
+    times = {"hcdqn": [], "stable-baselines3": []}
+    for seed in (int(s) for s in args.seeds.split(",")):
+        print(f"seed {seed}", flush=True)
+        ours = hcdqn_run(args.env, config, seed, args.budget, args.check_every, args.episodes)
+        limit = 5 * (ours.reached[1] if ours.reached else ours.clock.elapsed())
+        theirs = sb3_run(args.env, config, seed, args.budget, args.check_every, args.episodes, limit)
+        for run in (ours, theirs):
+            figure = f"{run.reached[1]:.0f} s ({run.reached[0]} steps)" if run.reached else f"not reached; {run.best_figure()}"
+            print(f"  {run.name:18s} {figure}")
+            times[run.name].append(run.reached[1] if run.reached else None)
+        if ours.reached and theirs.reached:
+            print(f"  ratio stable-baselines3 / hcdqn: {theirs.reached[1] / ours.reached[1]:.2f}x (target >= 3x)")
+        elif ours.reached:
+            print(f"  stable-baselines3 did not reach the bar within 5x hcdqn's time ({limit:.0f} s): ratio > 5x")
+    print("summary:", {k: [None if t is None else round(t) for t in v] for k, v in times.items()})
+
+
+if __name__ == "__main__":
+    main()

@@ -8,7 +8,8 @@ pip install 'hcdqn[bench]'.
 Both get the same env, network (MLP 128x128, ReLU), hyperparameters (hcdqn's defaults; SB3's DQN
 has no double DQN), epsilon schedule in absolute steps, and recipe: every ``--check-every`` steps,
 30 greedy validation episodes (seeds 2,000,000 + i, timed) keep the best network so far, which is
-then checked against the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed).
+then checked against the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in
+chunks of 100, stopped as soon as the bar can no longer be met).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
 time (5x its whole run where hcdqn never reached the bar), and then its best figure is printed.
 """
@@ -25,7 +26,7 @@ import torch
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
 from hcdqn.errors import require_extra
-from hcdqn.experiment import VALIDATION_SEED_BASE, env_config, evaluate, make_env, run_episode
+from hcdqn.experiment import EVAL_SEED_BASE, VALIDATION_SEED_BASE, env_config, evaluate, make_env, run_episode
 from hcdqn.registration import BACKENDS
 
 VALIDATION_EPISODES = 30
@@ -52,7 +53,7 @@ class Run:
     def __init__(self, name: str, env_id: str, config: dict, episodes: int) -> None:
         self.name, self.env_id, self.config, self.episodes = name, env_id, config, episodes
         self.clock, self.best_score, self.best_policy = Clock(), -np.inf, None
-        self.checks: list[tuple[int, float, float, float]] = []  # (step, seconds, collision rate, success)
+        self.checks: list[tuple] = []  # (step, seconds, collision rate, success, episodes)
         self.reached: tuple[int, float] | None = None
 
     def validate_and_check(self, step: int, policy, snapshot) -> None:
@@ -65,19 +66,36 @@ class Run:
             self.best_score, self.best_policy = score, snapshot()
         seconds = self.clock.elapsed()
         checked = time.perf_counter()
-        results = evaluate(self.best_policy, self.env_id, self.config, self.episodes)
+        results = self.check(self.best_policy)
         self.clock.excluded += time.perf_counter() - checked
         collisions = float(np.mean([r["collision"] for r in results]))
         success = float(np.mean([r["success"] for r in results]))
-        self.checks.append((step, seconds, collisions, success))
-        print(f"  {self.name:18s} step {step:7d}  {seconds:7.1f} s  collisions {collisions:6.1%}  success {success:6.1%}", flush=True)
-        if collisions <= MAX_COLLISIONS and success >= MIN_SUCCESS:
+        self.checks.append((step, seconds, collisions, success, len(results)))
+        print(f"  {self.name:18s} step {step:7d}  {seconds:7.1f} s  collisions {collisions:6.1%}  success {success:6.1%}"
+              f"  over {len(results)} episodes", flush=True)  # fmt: skip
+        if len(results) == self.episodes and collisions <= MAX_COLLISIONS and success >= MIN_SUCCESS:
             self.reached = (step, seconds)
             raise BarReached
 
+    def check(self, policy) -> list[dict]:
+        """The evaluation episodes in chunks of 100, stopped once the bar can no longer be met
+        (more collisions or failures than it allows over all of them): the same verdict."""
+        results = []
+        while len(results) < self.episodes:
+            n = min(100, self.episodes - len(results))
+            results += evaluate(policy, self.env_id, self.config, n, seed_base=EVAL_SEED_BASE + len(results))
+            if sum(r["collision"] for r in results) > MAX_COLLISIONS * self.episodes:
+                break
+            if sum(1 - r["success"] for r in results) > (1 - MIN_SUCCESS) * self.episodes:
+                break
+        return results
+
     def best_figure(self) -> str:
-        step, seconds, collisions, success = min(self.checks, key=lambda c: (c[2], -c[3]))
-        return f"best {collisions:.1%} collisions, {success:.1%} success (step {step}, {seconds:.0f} s)"
+        def distance_to_bar(c) -> tuple:
+            return (-c[4], max(0.0, c[2] - MAX_COLLISIONS) + max(0.0, MIN_SUCCESS - c[3]))
+
+        step, seconds, collisions, success, n = min(self.checks, key=distance_to_bar)
+        return f"best {collisions:.1%} collisions, {success:.1%} success over {n} episodes (step {step}, {seconds:.0f} s)"
 
 
 def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int) -> Run:

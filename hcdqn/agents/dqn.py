@@ -57,7 +57,7 @@ class DQNConfig(Settings):
     buffer_size: int = setting(100_000, "int", 1, 10**9)
     batch_size: int = setting(64, "int", 1, 10**6)
     learning_starts: int = setting(1_000, "int", 0, BIG)
-    train_freq: int = setting(1, "int", 1, 10**6, help="env steps (per env) between training rounds")
+    train_freq: int = setting(2, "int", 1, 10**6, help="env steps (per env) between training rounds; 2 chosen on validation episodes")
     gradient_steps: int = setting(1, "int", 1, 10**4, help="updates per training round")
     target_update: str = setting("hard", "str", choices=("hard", "polyak"))
     target_update_interval: int = setting(500, "int", 1, BIG, help="env steps between hard updates")

@@ -135,8 +135,10 @@ def print_summary(summary) -> None:
 
 
 def _count_failed(out: Path) -> int:
+    from hcdqn.results import read_text
+
     path = out / "failed.csv"
-    return max(0, len(path.read_text().splitlines()) - 1) if path.is_file() else 0
+    return max(0, len(read_text(path).splitlines()) - 1) if path.is_file() else 0
 
 
 def _run(spec, args) -> int:

@@ -329,10 +329,9 @@ def run_cell(
     else:
         policy, training_rows = make_rule(cell.agent, resolved), []
     atomic_write_text(cell_dir / "run.json", json.dumps(run_info, indent=2, default=str))
-    episode_rows = []
+    episode_rows, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]
     for eval_env in cell.eval_envs:
         eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
-        seed_base = EPISODE_SEED_BASES[spec.episode_seeds]
         results = evaluate(policy, eval_env, eval_config, spec.eval_episodes, cell.agent == "native", cell_dir, seed_base=seed_base)
         episode_rows += cell.episode_rows(eval_env, results)
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}

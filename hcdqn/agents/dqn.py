@@ -93,8 +93,8 @@ class QNetwork(nn.Sequential):
     ``state_dict`` loads into a plain ``nn.Sequential`` of the same layers."""
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
-        width = hidden_sizes[-1] if hidden_sizes else obs_dim
-        super().__init__(*mlp_layers(obs_dim, hidden_sizes, activation), nn.Linear(width, n_actions))
+        layers, width = mlp_layers(obs_dim, hidden_sizes, activation)
+        super().__init__(*layers, nn.Linear(width, n_actions))
 
 
 class DuelingQNetwork(nn.Module):
@@ -102,8 +102,8 @@ class DuelingQNetwork(nn.Module):
 
     def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
         super().__init__()
-        self.body = nn.Sequential(*mlp_layers(obs_dim, hidden_sizes, activation))
-        width = hidden_sizes[-1] if hidden_sizes else obs_dim
+        layers, width = mlp_layers(obs_dim, hidden_sizes, activation)
+        self.body = nn.Sequential(*layers)
         self.value, self.advantage = nn.Linear(width, 1), nn.Linear(width, n_actions)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -112,12 +112,13 @@ class DuelingQNetwork(nn.Module):
         return self.value(h) + advantage - advantage.mean(dim=1, keepdim=True)
 
 
-def mlp_layers(obs_dim: int, hidden_sizes, activation: str) -> list[nn.Module]:
+def mlp_layers(obs_dim: int, hidden_sizes, activation: str) -> tuple[list[nn.Module], int]:
+    """Linear and activation layers, and the width of their output."""
     layers, width = [], obs_dim
     for size in hidden_sizes:
         layers += [nn.Linear(width, size), ACTIVATIONS[activation]()]
         width = size
-    return layers
+    return layers, width
 
 
 def make_q_network(obs_dim: int, n_actions: int, cfg: DQNConfig) -> nn.Module:

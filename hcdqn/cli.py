@@ -44,7 +44,7 @@ def _add_common(p: argparse.ArgumentParser, *, svo_default: str, agents_default:
     p.add_argument("--env", default=None, help="env ids, comma-separated (crosswalk-v0, sumo-crosswalk-v0, sumo-intersection-v0)")
     p.add_argument("--backend", choices=sorted(BACKEND_ENVS), help="shorthand: highway = crosswalk-v0, sumo = sumo-crosswalk-v0")
     p.add_argument("--svo", default=svo_default, help="SVO angles in degrees or preset names, comma-separated")
-    p.add_argument("--agents", default=agents_default, help="dqn, qlearning, constant, ttc, yield, native (SUMO)")
+    p.add_argument("--agents", default=agents_default, help="dqn, dqn-svo (one network for every --svo angle), qlearning, constant, ttc, yield, native (SUMO)")
     p.add_argument("--seeds", default="0", help="training seeds, comma-separated")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per cell")
     p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")

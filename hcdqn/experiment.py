@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, best_checkpoint, make_vector_env, train
+from hcdqn.agents.dqn_svo import SvoDQNAgent, return_at
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
 from hcdqn.agents.rules import RULES
 from hcdqn.agents.training import EpisodeLog
@@ -48,8 +49,12 @@ from hcdqn.scenario import SCHEMA, Settings, load_toml, parse_svo, resolve_confi
 from hcdqn.task import CrossingEnv
 from hcdqn.video import record_video
 
-AGENTS = ("dqn", "qlearning", "constant", "ttc", "yield", "native")
-LEARNING_AGENTS = ("dqn", "qlearning")
+AGENTS = ("dqn", "dqn-svo", "qlearning", "constant", "ttc", "yield", "native")
+LEARNING_AGENTS = ("dqn", "dqn-svo", "qlearning")
+DQN_AGENTS = {"dqn": DQNAgent, "dqn-svo": SvoDQNAgent}
+# one cell serves every angle: rules and SUMO's driver act the same at any angle (their rows
+# at each angle are derived from one run), and dqn-svo is one network for every angle
+ANGLE_FREE_AGENTS = ("dqn-svo", "constant", "ttc", "yield", "native")
 # the config sections that define the task (kept when a run is evaluated on another env)
 TASK_SECTIONS = ("policy_frequency", "duration_s", "ego", "pedestrians", "observation", "action", "svo", "reward", "risk")
 EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i, the same for every cell
@@ -68,23 +73,31 @@ class Cell:
     seed: int
     eval_envs: tuple[str, ...] = ()
     variant: str = ""  # a named set of hyperparameter overrides (spec ``variants``)
+    eval_svo: tuple[float, ...] = ()  # an angle-free cell's angles (its rows); svo_deg is the first
 
     @property
     def label(self) -> str:
         return f"{self.agent}[{self.variant}]" if self.variant else self.agent
 
     @property
+    def angles(self) -> tuple[float, ...]:
+        """The SVO angles of its rows."""
+        return self.eval_svo or (self.svo_deg,)
+
+    @property
     def run_id(self) -> str:
+        if self.agent in ANGLE_FREE_AGENTS:
+            return f"{self.env_id}__{self.label}__seed{self.seed}"
         return f"{self.env_id}__{self.label}__svo{self.svo_deg:g}__seed{self.seed}"
 
     def label_on(self, env_id: str) -> str:
         """The agent column of its episodes on `env_id`: ``dqn<-crosswalk-v0`` where it was trained elsewhere."""
         return self.label if env_id == self.env_id else f"{self.label}<-{self.env_id}"
 
-    def episode_rows(self, env_id: str, results: list[dict], run_id: str | None = None) -> list[dict]:
-        """``episodes.csv`` rows of its evaluation on `env_id`, one per metrics dict."""
+    def episode_rows(self, env_id: str, results: list[dict], svo_deg: float, run_id: str | None = None) -> list[dict]:
+        """``episodes.csv`` rows of its evaluation on `env_id` at `svo_deg`, one per metrics dict."""
         head = {"run_id": run_id or self.run_id, "env_id": env_id, "backend": BACKENDS[env_id], "agent": self.label_on(env_id),
-                "svo_deg": self.svo_deg, "seed": self.seed}  # fmt: skip
+                "svo_deg": svo_deg, "seed": self.seed}  # fmt: skip
         return [{**head, "episode": i, **metrics} for i, metrics in enumerate(results)]
 
 
@@ -177,11 +190,17 @@ class ExperimentSpec(Settings):
         pairs = [(c["agent"], c["svo"]) for c in self.cells] or [
             (a, s) for a in self.agents for s in self.svo
         ]
+        angles: dict[str, tuple[float, ...]] = {}  # an angle-free agent's angles, in the order given
+        for agent, svo in pairs:
+            if agent in ANGLE_FREE_AGENTS:
+                angles[agent] = (*angles.get(agent, ()), svo)
+        runs = [(a, s, ()) for a, s in pairs if a not in ANGLE_FREE_AGENTS] + [(a, s[0], s) for a, s in angles.items()]
+        runs.sort(key=lambda run: [a for a, _ in pairs].index(run[0]))  # stable: the agents' order, then the angles'
         variants = [v["name"] for v in self.variants] or [""]
         return [
-            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant if agent in LEARNING_AGENTS else "")
+            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant if agent in LEARNING_AGENTS else "", eval_svo)
             for env_id in self.envs
-            for agent, svo in pairs
+            for agent, svo, eval_svo in runs
             for variant in (variants if agent in LEARNING_AGENTS else [""])
             for seed in self.seeds
         ]
@@ -286,13 +305,15 @@ def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None,
 
 def evaluate(
     policy, env_id: str, config: dict, episodes: int, native: bool = False, cell_dir: Path | None = None,
-    video_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE,
+    video_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE, tag: str | None = None,
 ) -> list[dict]:
     """Greedy evaluation over the shared evaluation seeds (episode i: `seed_base` + i); `video_dir`
-    records the first episode."""
+    records the first episode; `cell_dir` gets its trajectory and visit counts, named by `tag`
+    (the env id by default)."""
+    tag = tag or env_id
     env = make_env(env_id, config, native, render_mode="rgb_array" if video_dir else None)
     if video_dir:
-        env = record_video(env, video_dir, episodes=1, name_prefix=env_id)
+        env = record_video(env, video_dir, episodes=1, name_prefix=tag)
     try:
         discretiser = StateDiscretiser(crossing_env(env).config)
         visits = np.zeros((discretiser.n_states, int(env.action_space.n)), dtype=np.int64)
@@ -302,8 +323,8 @@ def evaluate(
     finally:
         env.close()
     if cell_dir is not None:
-        pd.DataFrame(trajectory).to_csv(cell_dir / f"trajectory_{env_id}.csv", index=False)
-        np.save(cell_dir / f"eval_visits_{env_id}.npy", visits)
+        pd.DataFrame(trajectory).to_csv(cell_dir / f"trajectory_{tag}.csv", index=False)
+        np.save(cell_dir / f"eval_visits_{tag}.npy", visits)
     return results
 
 
@@ -322,19 +343,43 @@ def run_cell(
     config = env_config(cell.env_id, spec.scenario, cell.svo_deg)
     resolved = resolved_env_config(cell.env_id, config, cell.agent == "native")
     run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
-    if cell.agent == "dqn":
+    if cell.agent in DQN_AGENTS:
         policy, training_rows = _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume)
     elif cell.agent == "qlearning":
         policy, training_rows = _train_qlearning(cell, spec, config, resolved, cell_dir, run_info)
     else:
         policy, training_rows = make_rule(cell.agent, resolved), []
     atomic_write_text(cell_dir / "run.json", json.dumps(run_info, indent=2, default=str))
-    episode_rows, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]
+    episode_rows = []
     for eval_env in cell.eval_envs:
-        eval_config = config if eval_env == cell.env_id else env_config(eval_env, task_config(resolved), cell.svo_deg)
-        results = evaluate(policy, eval_env, eval_config, spec.eval_episodes, cell.agent == "native", cell_dir, seed_base=seed_base)
-        episode_rows += cell.episode_rows(eval_env, results)
+        task = config if eval_env == cell.env_id else task_config(resolved)
+        episode_rows += evaluate_cell(cell, policy, eval_env, task, spec.eval_episodes, cell_dir, EPISODE_SEED_BASES[spec.episode_seeds])
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
+
+
+def evaluate_cell(
+    cell: Cell, policy, env_id: str, config: dict, episodes: int, cell_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE,
+    run_id: str | None = None, video_dir: Path | None = None,
+) -> list[dict]:
+    """``episodes.csv`` rows of `policy` (the cell's) on `env_id` at each of the cell's angles.
+
+    dqn-svo runs once per angle, conditioned on it. A rule or SUMO's driver runs once: its
+    episodes are the same at every angle, and each angle's return is recomputed from the
+    episode's ``return_ego`` and ``return_ped`` (``return_at``)."""
+    native, rows = cell.agent == "native", []
+    if cell.agent == "dqn-svo":
+        for angle in cell.angles:
+            tag = f"{env_id}_svo{angle:g}" if len(cell.angles) > 1 else env_id
+            results = evaluate(policy.at_angle(angle), env_id, env_config(env_id, config, angle), episodes, native,
+                               cell_dir, video_dir, seed_base, tag)  # fmt: skip
+            rows += cell.episode_rows(env_id, results, angle, run_id)
+        return rows
+    results = evaluate(policy, env_id, env_config(env_id, config, cell.svo_deg), episodes, native, cell_dir, video_dir, seed_base)
+    if cell.agent not in ANGLE_FREE_AGENTS:
+        return cell.episode_rows(env_id, results, cell.svo_deg, run_id)
+    for angle in cell.angles:
+        rows += cell.episode_rows(env_id, [{**m, "return": return_at(m, angle)} for m in results], angle, run_id)
+    return rows
 
 
 class _TrainingLog:
@@ -367,7 +412,8 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
     cfg = dqn_config(spec, cell)
     run_info["dqn"] = asdict(cfg)
     checkpoint = cell_dir / "agent.pt"
-    agent = DQNAgent.load(checkpoint) if resume and checkpoint.exists() else None
+    agent_class = DQN_AGENTS[cell.agent]
+    agent = agent_class.load(checkpoint) if resume and checkpoint.exists() else None
     if agent is None:
         (cell_dir / "agent_best.pt").unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
     log = _TrainingLog(cell, cell_dir / "training.csv", agent.step if agent else None)
@@ -384,9 +430,16 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
         cleanup.callback(validation_env.close)
 
         def validate(agent: DQNAgent) -> float:
-            returns = [run_episode(validation_env, agent, VALIDATION_SEED_BASE + i)["return"] for i in range(spec.validation_episodes)]
+            if cell.agent == "dqn-svo":  # the episodes take the cell's angles in turn
+                angles = [cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)]
+                returns = [return_at(run_episode(validation_env, agent.at_angle(a), VALIDATION_SEED_BASE + i), a)
+                           for i, a in enumerate(angles)]  # fmt: skip
+            else:
+                returns = [run_episode(validation_env, agent, VALIDATION_SEED_BASE + i)["return"] for i in range(spec.validation_episodes)]
             return float(np.mean(returns))
 
+        if agent is None:
+            agent = agent_class(envs.single_observation_space, envs.single_action_space, cfg)
         policy = train(
             envs,
             cfg,
@@ -399,7 +452,7 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
     best = best_checkpoint(checkpoint)
     run_info["evaluated_checkpoint"] = best.name
     run_info["best_validation_return"] = policy.best_score
-    return (DQNAgent.load(best) if best != checkpoint else policy), log.rows
+    return (agent_class.load(best) if best != checkpoint else policy), log.rows
 
 
 def _train_qlearning(cell, spec, config, resolved, cell_dir, run_info):
@@ -426,6 +479,7 @@ def read_run_info(run_dir: Path) -> dict:
         cell = info["cell"]
         agent, env_id = cell["agent"], cell["env_id"]
         float(cell["svo_deg"]), int(cell["seed"]), dict(info["task_config"]), info["run_id"]  # present, of their types
+        [float(angle) for angle in cell.get("eval_svo", ())]
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"run {run_dir}: run.json is damaged ({type(exc).__name__}: {exc}); allowed: one written by hcdqn") from None
     if agent not in AGENTS:
@@ -439,8 +493,8 @@ def load_policy(run_dir: Path, observation_space=None, action_space=None, info: 
     """The agent saved in a cell folder, for ``hcdqn evaluate``; `info` is its run.json, if already read."""
     info = info or read_run_info(run_dir)
     agent = info["cell"]["agent"]
-    if agent == "dqn":
-        return info, DQNAgent.load(best_checkpoint(Path(run_dir) / "agent.pt"), observation_space, action_space)
+    if agent in DQN_AGENTS:
+        return info, DQN_AGENTS[agent].load(best_checkpoint(Path(run_dir) / "agent.pt"), observation_space, action_space)
     if agent == "qlearning":
         task = resolve_config(info["task_config"])
         q = TabularQAgent(task, int(action_space.n) if action_space is not None else len(task["action"]["accelerations_mps2"]),
@@ -472,7 +526,8 @@ def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: str | Path, vid
     config = env_config(env_id, info["task_config"], cell["svo_deg"])
     resolved = resolved_env_config(env_id, config, native)
     _, policy = load_policy(run_dir, observation_space(resolved), action_space(resolved), info=info)
-    run = Cell(cell["env_id"], cell["agent"], float(cell["svo_deg"]), int(cell["seed"]), variant=cell.get("variant", ""))
+    run = Cell(cell["env_id"], cell["agent"], float(cell["svo_deg"]), int(cell["seed"]), variant=cell.get("variant", ""),
+               eval_svo=tuple(cell.get("eval_svo", ())))  # fmt: skip
     out = ensure_writable(out)
     lock = FolderLock(out)
     try:
@@ -481,8 +536,7 @@ def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: str | Path, vid
         writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
         try:
             video_dir = Path(video) if video else None
-            results = evaluate(policy, env_id, config, episodes, native, video_dir=video_dir)
-            writer.write(run.episode_rows(env_id, results, run_id=info["run_id"]))
+            writer.write(evaluate_cell(run, policy, env_id, config, episodes, run_id=info["run_id"], video_dir=video_dir))
         finally:
             writer.close()
         return write_summary(out)

@@ -21,6 +21,9 @@ ped_wait_s         total pedestrian waiting time at the curb [s]
 max_decel          largest deceleration of the car [m/s^2, positive]
 mean_abs_jerk      mean |da/dt| between policy steps [m/s^3]
 return             sum of the (SVO-mixed) rewards
+return_ego         sum of the ego terms r_ego (``hcdqn.reward``)
+return_ped         sum of the pedestrian terms r_ped; the return at any angle phi is
+                   cos(phi) return_ego + sin(phi) return_ped (up to rounding)
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ METRIC_NAMES = [
     "max_decel",
     "mean_abs_jerk",
     "return",
+    "return_ego",
+    "return_ped",
 ]
 
 
@@ -65,7 +70,7 @@ class EpisodeMetrics:
         self.speeds: list[float] = []
         self.accels: list[float] = []
         self.risks: list[float] = []
-        self.total_return = 0.0
+        self.total_return = self.return_ego = self.return_ped = 0.0
         self.collision = False
         self.min_distance = math.inf
         self.min_ttc = math.inf
@@ -73,7 +78,7 @@ class EpisodeMetrics:
         self.occupancy: dict[str, list[float]] = {}  # id -> [crossing line s, t_enter, t_leave]
         self.last: Snapshot | None = None
 
-    def update(self, snap: Snapshot, reward: float = 0.0, risk: float = 0.0) -> None:
+    def update(self, snap: Snapshot, reward: float = 0.0, risk: float = 0.0, r_ego: float = 0.0, r_ped: float = 0.0) -> None:
         ego, t = snap.ego, snap.time_s
         self.times.append(t)
         self.s.append(ego.s)
@@ -81,6 +86,8 @@ class EpisodeMetrics:
         self.accels.append(ego.accel)
         self.risks.append(risk)
         self.total_return += reward
+        self.return_ego += r_ego
+        self.return_ped += r_ped
         self.collision |= snap.collision
         self.last = snap
         for p in snap.pedestrians:
@@ -133,4 +140,6 @@ class EpisodeMetrics:
             "max_decel": float(max(0.0, -accels.min())),
             "mean_abs_jerk": float(jerk.mean()) if jerk.size else 0.0,
             "return": float(self.total_return),
+            "return_ego": float(self.return_ego),
+            "return_ped": float(self.return_ped),
         }

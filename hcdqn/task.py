@@ -65,7 +65,7 @@ class CrossingTask:
         success = snapshot.ego.s >= snapshot.route_length and not snapshot.collision
         terms = self.svo_reward(self.previous, snapshot, success)
         self.previous = snapshot
-        self.metrics.update(snapshot, terms.reward, terms.risk)
+        self.metrics.update(snapshot, terms.reward, terms.risk, terms.r_ego, terms.r_ped)
         terminated = success or snapshot.collision
         truncated = not terminated and snapshot.time_s >= self.config["duration_s"] - 1e-9
         info = self._info(snapshot, terms.r_ego, terms.r_ped, terms.risk, success)

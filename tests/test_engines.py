@@ -41,12 +41,12 @@ def test_ray_failed_task_is_retried_then_recorded_and_resume_skips_done_cells(tm
     two = spec(envs=["crosswalk-v0"])
     run_experiment(two, tmp_path, engine="ray", workers=2, retries=1, show_progress=False)
     failed = pd.read_csv(tmp_path / "failed.csv")
-    assert list(failed["run_id"]) == ["crosswalk-v0__yield__svo45__seed0"]
+    assert list(failed["run_id"]) == ["crosswalk-v0__yield__seed0"]
     assert (tmp_path / "completed.txt").read_text().split() == ["crosswalk-v0__dqn__svo45__seed0"]
     monkeypatch.delenv("HCDQN_FAULT_KILL_AGENT")
     run_experiment(two, tmp_path, engine="ray", workers=2, resume=True, show_progress=False)
     assert sorted((tmp_path / "completed.txt").read_text().split()) == [
         "crosswalk-v0__dqn__svo45__seed0",
-        "crosswalk-v0__yield__svo45__seed0",
+        "crosswalk-v0__yield__seed0",
     ]
     assert len(rows(tmp_path)) == 4

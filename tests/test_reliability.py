@@ -179,7 +179,7 @@ def test_a_dying_worker_is_reported_and_the_sweep_goes_on(tmp_path, monkeypatch)
     monkeypatch.setenv("HCDQN_FAULT_KILL_AGENT", "constant")  # the worker of that cell kills itself
     run_experiment(spec, tmp_path, workers=2, retries=1, show_progress=False)
     failed = pd.read_csv(tmp_path / "failed.csv")
-    assert list(failed["run_id"]) == ["crosswalk-v0__constant__svo45__seed0"]
+    assert list(failed["run_id"]) == ["crosswalk-v0__constant__seed0"]
     assert "worker process died" in failed["error"].iloc[0]
     assert set(pd.read_csv(tmp_path / "episodes.csv")["agent"]) == {"yield"}
 
@@ -192,7 +192,7 @@ def test_resume_skips_completed_cells_and_drops_partial_rows(tmp_path):
     run_experiment(spec, tmp_path, show_progress=False)
     episodes = pd.read_csv(tmp_path / "episodes.csv")
     # simulate a crash between appending a cell's rows and marking it complete
-    (tmp_path / "completed.txt").write_text("crosswalk-v0__yield__svo45__seed0\n")
+    (tmp_path / "completed.txt").write_text("crosswalk-v0__yield__seed0\n")
     run_experiment(spec, tmp_path, resume=True, show_progress=False)
     again = pd.read_csv(tmp_path / "episodes.csv")
     assert len(again) == len(episodes) == 4 and again.duplicated().sum() == 0
@@ -227,7 +227,7 @@ def test_evaluating_twice_into_one_folder_replaces_the_rows(tmp_path):
     from hcdqn.engines import run_experiment
 
     run_experiment(_yield_spec(), tmp_path / "run", show_progress=False)
-    cell = tmp_path / "run" / "cells" / "crosswalk-v0__yield__svo45__seed0"
+    cell = tmp_path / "run" / "cells" / "crosswalk-v0__yield__seed0"
     for env in ("crosswalk-v0", "crosswalk-v0", "sumo-crosswalk-v0"):
         assert main(["evaluate", str(cell), "--env", env, "--episodes", "3", "--out", str(tmp_path / "ev")]) == 0
     episodes = pd.read_csv(tmp_path / "ev" / "episodes.csv")
@@ -308,9 +308,9 @@ def test_resume_keeps_one_line_ending_and_whole_rows(tmp_path):
 
     spec = _yield_spec(agents=["yield", "ttc"])
     run_experiment(spec, tmp_path, show_progress=False)
-    (tmp_path / "completed.txt").write_text("crosswalk-v0__yield__svo45__seed0\n")
+    (tmp_path / "completed.txt").write_text("crosswalk-v0__yield__seed0\n")
     with open(tmp_path / "episodes.csv", "a") as fh:
-        fh.write("crosswalk-v0__ttc__svo45__seed0,crosswalk-v0,high")  # a row torn by a crash
+        fh.write("crosswalk-v0__ttc__seed0,crosswalk-v0,high")  # a row torn by a crash
     run_experiment(spec, tmp_path, resume=True, show_progress=False)
     raw = (tmp_path / "episodes.csv").read_bytes()
     assert b"\r\n" not in raw and raw.endswith(b"\n")

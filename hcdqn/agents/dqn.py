@@ -77,6 +77,8 @@ class DQNConfig(Settings):
     checkpoint_interval: int = setting(0, "int", 0, BIG, help="env steps between checkpoints; 0 = only at the end")
     save_buffer: bool = setting(False, "bool", help="include the replay buffer in checkpoints (for exact resume)")
     validation_interval: int = setting(0, "int", 0, BIG, help="env steps between greedy validations; 0 = none")
+    svo_range_deg: list[float] = setting([-45.0, 90.0], "range", -90.0, 90.0,
+                                         help="dqn-svo: the angles it learns, drawn uniformly per transition and per episode")  # fmt: skip
 
     def check(self) -> None:
         if self.batch_size > self.buffer_size:
@@ -129,13 +131,18 @@ def make_q_network(obs_dim: int, n_actions: int, cfg: DQNConfig) -> nn.Module:
 class ReplayBuffer:
     """A preallocated ring of transitions, as torch tensors on the learner's device (sampled
     there, with no copy to or from the host on cuda). ``terminated`` excludes truncation, so
-    truncated transitions still bootstrap from their next observation."""
+    truncated transitions still bootstrap from their next observation. With `reward_terms` > 1,
+    each reward is a row of that many terms (the SVO-conditioned DQN stores r_ego and r_ped)."""
 
     FIELDS = ("obs", "next_obs", "actions", "rewards", "terminated")
 
-    def __init__(self, capacity: int, obs_dim: int, seed: int = 0, device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self, capacity: int, obs_dim: int, seed: int = 0, device: str | torch.device = "cpu", reward_terms: int = 1
+    ) -> None:
         self.capacity, self.device = capacity, torch.device(device)
         shapes = {"obs": (capacity, obs_dim), "next_obs": (capacity, obs_dim)}
+        if reward_terms > 1:
+            shapes["rewards"] = (capacity, reward_terms)
         dtypes = {"actions": torch.int64}
         for name in self.FIELDS:
             setattr(self, name, torch.zeros(shapes.get(name, (capacity,)), dtype=dtypes.get(name, torch.float32), device=self.device))
@@ -223,6 +230,9 @@ def resolve_device(name: str) -> torch.device:
 class DQNAgent:
     """Networks, optimizer and counters; ``act`` is what evaluation calls."""
 
+    KIND = "dqn"  # checkpoints name the class that loads them
+    REWARD_TERMS = 1  # rewards per stored transition
+
     def __init__(self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig) -> None:
         cfg.validate()
         torch.set_num_threads(cfg.torch_threads)
@@ -231,14 +241,14 @@ class DQNAgent:
         self.obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         self.device = resolve_device(cfg.device)
         seed_everything(cfg.seed)
-        self.q = make_q_network(self.obs_dim, self.n_actions, cfg).to(self.device)
-        self.target = make_q_network(self.obs_dim, self.n_actions, cfg).to(self.device)
+        self.q = make_q_network(self.input_dim, self.n_actions, cfg).to(self.device)
+        self.target = make_q_network(self.input_dim, self.n_actions, cfg).to(self.device)
         self.target.load_state_dict(self.q.state_dict())
         self.target.requires_grad_(False)
         self.q_params = list(self.q.parameters())
         self.optimizer = make_optimizer(self.q_params, cfg)
         self.loss_fn = F.smooth_l1_loss if cfg.loss == "huber" else F.mse_loss
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS)
         self._update_step = torch.compile(self._td_step) if cfg.compile else self._td_step
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0  # env steps so far
@@ -250,10 +260,30 @@ class DQNAgent:
     def epsilon(self) -> float:
         return epsilon_at(self.cfg, self.step)
 
+    @property
+    def input_dim(self) -> int:
+        """The Q-network's input width."""
+        return self.obs_dim
+
+    def begin(self, n_envs: int) -> None:
+        """``train`` starts (or resumes) on `n_envs` envs."""
+
+    def remember(self, obs, next_obs, actions, rewards, terminated, infos: dict, done: np.ndarray) -> None:
+        """Store one vector step (`next_obs` holds the true final observations)."""
+        self.buffer.add(obs, next_obs, actions, rewards, terminated)
+
+    def sample_batch(self) -> tuple[torch.Tensor, ...]:
+        """(inputs, actions, rewards, next inputs, terminated) for one update."""
+        return self.buffer.sample(self.cfg.batch_size)
+
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        """The Q-network's inputs for a batch of observations."""
+        return obs
+
     @torch.inference_mode()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim), device=self.device)
-        return self.q(x).cpu().numpy()
+        x = self.inputs(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim))
+        return self.q(torch.as_tensor(x, device=self.device)).cpu().numpy()
 
     def act(self, obs: np.ndarray, epsilon: float = 0.0) -> np.ndarray | int:
         """Greedy (epsilon = 0) or epsilon-greedy actions for one observation or a batch."""
@@ -267,7 +297,7 @@ class DQNAgent:
     def update(self) -> tuple[torch.Tensor, torch.Tensor]:
         """One gradient step on a sampled batch; returns (loss, Q of the taken actions) as tensors
         (nothing is copied to the host)."""
-        loss, q_taken = self._update_step(*self.buffer.sample(self.cfg.batch_size))
+        loss, q_taken = self._update_step(*self.sample_batch())
         self.updates += 1
         return loss, q_taken
 
@@ -298,6 +328,7 @@ class DQNAgent:
         include_buffer = self.cfg.save_buffer if include_buffer is None else include_buffer
         state = {
             "format": CHECKPOINT_FORMAT,
+            "agent": self.KIND,
             "config": asdict(self.cfg),
             "obs_shape": tuple(self.observation_space.shape),
             "n_actions": self.n_actions,
@@ -342,6 +373,8 @@ class DQNAgent:
         missing = [key for key in CHECKPOINT_KEYS if key not in state]
         if missing:
             raise ConfigError(f"checkpoint {path}: damaged, no {', '.join(missing)}; allowed: a checkpoint written by hcdqn")
+        if state.get("agent", "dqn") != cls.KIND:
+            raise ConfigError(f"checkpoint {path}: holds a {state.get('agent')!r} agent; allowed: a {cls.KIND!r} checkpoint here")
         try:
             return cls._from_state(state, path, observation_space, action_space)
         except ConfigError:
@@ -411,6 +444,7 @@ def train(
         agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
     n_envs = envs.num_envs
     obs, _ = envs.reset(seed=[cfg.seed + agent.episodes * 7919 + i for i in range(n_envs)])
+    agent.begin(n_envs)
     returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
     losses, qs = [], []
     last_checkpoint = last_validated = agent.step
@@ -428,7 +462,7 @@ def train(
         if "final_obs" in infos:
             for i in np.flatnonzero(infos["_final_obs"]):
                 real_next[i] = infos["final_obs"][i]
-        agent.buffer.add(obs, real_next, actions, rewards, terminated)
+        agent.remember(obs, real_next, actions, rewards, terminated, infos, done)
         obs = next_obs
         returns += rewards
         lengths += 1

@@ -1,0 +1,94 @@
+"""An SVO-conditioned DQN: one network Q(s, (cos phi, sin phi), a) for every angle phi.
+
+Why relabelling is exact. The env's reward is r_phi = cos(phi) r_ego + sin(phi) r_ped, and
+neither the dynamics nor termination depend on phi (``hcdqn.reward``, ``hcdqn.task``). So a
+stored transition (s, a, r_ego, r_ped, s', terminated) is a transition of the env at every
+angle: at phi its reward is cos(phi) r_ego + sin(phi) r_ped, the number the env would have
+returned had it run at phi. Each update draws an angle per sampled transition from
+``svo_range_deg``, relabels the reward at that angle and bootstraps from Q(s', phi, .) at the
+same angle, so the target is exactly the DQN target of the env at phi. Only the behaviour
+policy differs, which Q-learning allows (it is off-policy).
+
+The env's observations and spaces are unchanged: the angle is this agent's input. In training
+each env acts at an angle drawn per episode; ``at_angle`` gives the greedy policy at one angle.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from hcdqn.agents.dqn import DQNAgent, DQNConfig
+
+
+def angle_condition(angles_deg) -> np.ndarray:
+    """(cos phi, sin phi) rows for angles in degrees."""
+    phi = np.radians(np.asarray(angles_deg, dtype=np.float64))
+    return np.stack((np.cos(phi), np.sin(phi)), axis=-1).astype(np.float32)
+
+
+def return_at(metrics: dict, angle_deg: float) -> float:
+    """An episode's return at `angle_deg`, from its ``return_ego`` and ``return_ped``."""
+    phi = math.radians(angle_deg)
+    return math.cos(phi) * metrics["return_ego"] + math.sin(phi) * metrics["return_ped"]
+
+
+def step_reward_terms(infos: dict, done: np.ndarray) -> np.ndarray:
+    """(r_ego, r_ped) of each env's last step, from a SAME_STEP-autoreset vector env's ``info``
+    (an env that just ended reports them in ``final_info``; its ``info`` is the reset one)."""
+    terms = np.stack((np.asarray(infos["r_ego"], dtype=np.float64), np.asarray(infos["r_ped"], dtype=np.float64)), axis=1)
+    if done.any():
+        final = infos["final_info"]
+        for i in np.flatnonzero(done):
+            terms[i] = (final["r_ego"][i], final["r_ped"][i])
+    return terms
+
+
+class SvoDQNAgent(DQNAgent):
+    """A DQN whose input is the observation and (cos phi, sin phi); trained once for every angle
+    in ``cfg.svo_range_deg`` with the ``hcdqn.agents.dqn.train`` loop."""
+
+    KIND = "dqn-svo"
+    REWARD_TERMS = 2  # the buffer stores (r_ego, r_ped)
+
+    def __init__(self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig) -> None:
+        super().__init__(observation_space, action_space, cfg)
+        self.low_deg, self.high_deg = cfg.svo_range_deg
+        self.angles_deg = np.array([self.low_deg], dtype=np.float64)  # the angle of each env's episode, or one
+
+    @property
+    def input_dim(self) -> int:
+        return self.obs_dim + 2
+
+    def at_angle(self, angle_deg: float) -> SvoDQNAgent:
+        """The greedy policy at `angle_deg` (a view sharing this agent's networks)."""
+        view = copy.copy(self)
+        view.angles_deg = np.array([angle_deg], dtype=np.float64)
+        return view
+
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        condition = np.broadcast_to(angle_condition(self.angles_deg), (len(obs), 2))
+        return np.concatenate((obs, condition), axis=1)
+
+    def _draw_angles(self, n: int) -> np.ndarray:
+        return self.rng.uniform(self.low_deg, self.high_deg, n)
+
+    def begin(self, n_envs: int) -> None:
+        self.angles_deg = self._draw_angles(n_envs)
+
+    def remember(self, obs, next_obs, actions, rewards, terminated, infos: dict, done: np.ndarray) -> None:
+        self.buffer.add(obs, next_obs, actions, step_reward_terms(infos, done), terminated)
+        if done.any():  # a new episode, a new angle
+            self.angles_deg[done] = self._draw_angles(int(done.sum()))
+
+    def sample_batch(self) -> tuple[torch.Tensor, ...]:
+        obs, actions, terms, next_obs, terminated = self.buffer.sample(self.cfg.batch_size)
+        u = torch.rand(len(actions), generator=self.buffer.generator, device=self.device)
+        phi = torch.deg2rad(self.low_deg + (self.high_deg - self.low_deg) * u)
+        condition = torch.stack((phi.cos(), phi.sin()), dim=1)
+        rewards = (terms * condition).sum(dim=1)
+        return torch.cat((obs, condition), 1), actions, rewards, torch.cat((next_obs, condition), 1), terminated

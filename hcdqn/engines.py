@@ -1,17 +1,21 @@
 """Where the cells of an experiment run: inline, in local worker processes, or on Ray.
 
-Each cell runs in its own worker process (libsumo runs one simulation per
-process), so SUMO cells parallelise safely. A failing cell is retried
-``retries`` times, then recorded in ``failed.csv`` with its error; the sweep goes on.
+Workers are processes that run one cell at a time and stay warm between cells
+(libsumo runs one simulation per process, so SUMO cells parallelise safely; a
+cell's simulation is closed before the next starts). A worker that dies is
+replaced. A failing cell is retried ``retries`` times, then recorded in
+``failed.csv`` with its error; the sweep goes on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import multiprocessing
 import os
 import signal
 import socket
+import sys
 from multiprocessing import connection
 from pathlib import Path
 
@@ -33,7 +37,10 @@ def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = Fals
     import torch
 
     torch.set_num_threads(1)
-    return run_cell(cell, spec, Path(out), resume=resume)
+    try:
+        return run_cell(cell, spec, Path(out), resume=resume)
+    finally:
+        release_simulators()  # the worker stays warm for its next cell
 
 
 def exit_with_parent(parent: int) -> None:
@@ -47,15 +54,24 @@ def exit_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def _process_main(cell: Cell, spec: ExperimentSpec, out: str, resume: bool, conn, parent: int) -> None:
-    """A local worker process: runs one cell and sends back ("ok", result) or ("error", message)."""
+def _process_main(conn, parent: int) -> None:
+    """A local worker process: runs cells until told to stop (``None``), sending back
+    ("ok", result) or ("error", message) for each."""
     exit_with_parent(parent)
-    try:
-        conn.send(("ok", _cell_worker(cell, spec, out, resume)))
-    except BaseException as exc:  # reported to the parent, which records or retries it
-        conn.send(("error", format_error(exc)))
-    finally:
-        conn.close()
+    while (task := conn.recv()) is not None:
+        cell, spec, out, resume = task
+        try:
+            conn.send(("ok", _cell_worker(cell, spec, out, resume)))
+        except BaseException as exc:  # reported to the parent, which records or retries it
+            conn.send(("error", format_error(exc)))
+    conn.close()
+
+
+def release_simulators() -> None:
+    """Close a libsumo simulation a cell left running, so that the next cell can start one."""
+    sumo = sys.modules.get("hcdqn.backends.sumo_env")
+    if sumo is not None:
+        sumo.close_running_simulation()
 
 
 def run_experiment(
@@ -110,39 +126,70 @@ def _run_inline(runner: ExperimentRunner, retries: int, bar, show_progress: bool
         bar.update(1)
 
 
+class _Worker:
+    """A warm local worker process and the cell it is running, if any."""
+
+    def __init__(self, context) -> None:
+        self.conn, child = context.Pipe(duplex=True)
+        self.process = context.Process(target=_process_main, args=(child, os.getpid()))
+        self.process.start()
+        child.close()
+        self.task: tuple[Cell, int] | None = None
+
+    def start(self, cell: Cell, attempt: int, runner: ExperimentRunner) -> None:
+        self.task = (cell, attempt)
+        self.conn.send((cell, runner.spec, str(runner.out), runner.resume or attempt > 0))
+
+    def outcome(self) -> tuple[str, str | dict] | None:
+        """("ok", result) or ("error", message) once its cell ended, else None."""
+        if self.conn.poll():
+            try:
+                return self.conn.recv()
+            except EOFError:  # the process ended without sending anything
+                pass
+        elif self.process.is_alive():
+            return None
+        self.process.join(30)
+        return "error", f"worker process died (exit code {self.process.exitcode})"
+
+    def stop(self, wait: bool) -> None:
+        if wait and self.process.is_alive():
+            with contextlib.suppress(OSError):
+                self.conn.send(None)
+            self.process.join(10)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(5)
+        self.conn.close()
+
+
 def _run_processes(runner: ExperimentRunner, retries: int, workers: int, bar) -> None:
-    """One spawned process per cell, at most `workers` at a time. A process that dies (killed,
-    out of memory, a crashed simulator) is noticed through its sentinel, so nothing hangs."""
+    """At most `workers` spawned worker processes, each running cell after cell. A process that
+    dies (killed, out of memory, a crashed simulator) is noticed through its sentinel, so nothing
+    hangs, and replaced by a fresh one."""
     context = multiprocessing.get_context("spawn")
     queue = [(cell, 0) for cell in runner.cells]
-    running: dict = {}  # process -> (cell, attempt, connection)
+    pool: list[_Worker] = []
     try:
-        while queue or running:
-            while queue and len(running) < workers:
-                cell, attempt = queue.pop(0)
-                receiver, sender = context.Pipe(duplex=False)
-                resume = runner.resume or attempt > 0
-                process = context.Process(target=_process_main, args=(cell, runner.spec, str(runner.out), resume, sender, os.getpid()))
-                process.start()
-                sender.close()
-                running[process] = (cell, attempt, receiver)
-            waitables = [p.sentinel for p in running] + [c for _, _, c in running.values()]
-            connection.wait(waitables, timeout=5.0)
-            for process, (cell, attempt, receiver) in list(running.items()):
-                if receiver.poll():
-                    try:
-                        status, payload = receiver.recv()
-                    except EOFError:  # the process ended without sending anything
-                        status, payload = "died", ""
-                    process.join(30)
-                elif not process.is_alive():
-                    status, payload = "died", ""
-                else:
+        while queue or any(w.task for w in pool):
+            for worker in [w for w in pool if w.task is None] + [None] * (workers - len(pool)):
+                if not queue:
+                    break
+                if worker is None:
+                    worker = _Worker(context)
+                    pool.append(worker)
+                worker.start(*queue.pop(0), runner)
+            busy = [w for w in pool if w.task]
+            connection.wait([w.process.sentinel for w in busy] + [w.conn for w in busy], timeout=5.0)
+            for worker in busy:
+                result = worker.outcome()
+                if result is None:
                     continue
-                if status == "died":
-                    status, payload = "error", f"worker process died (exit code {process.exitcode})"
-                del running[process]
-                receiver.close()
+                (cell, attempt), worker.task = worker.task, None
+                if not worker.process.is_alive():
+                    pool.remove(worker)
+                    worker.stop(wait=False)
+                status, payload = result
                 if status == "ok":
                     runner.record(payload)
                 elif attempt < retries and not payload.startswith("ConfigError"):
@@ -152,9 +199,8 @@ def _run_processes(runner: ExperimentRunner, retries: int, workers: int, bar) ->
                     runner.record_failure(cell.run_id, payload)
                 bar.update(1)
     finally:
-        for process in running:
-            process.terminate()
-            process.join(5)
+        for worker in pool:
+            worker.stop(wait=not any(w.task for w in pool))
 
 
 def check_ray_address(address: str) -> None:
@@ -182,8 +228,8 @@ def _run_ray(runner: ExperimentRunner, retries: int, address: str | None, worker
                 raise ConfigError(f"--ray-address = {address!r}: no Ray cluster there ({str(exc).splitlines()[0][:160]})") from None
         else:
             ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
-    # one process per task (max_calls=1): libsumo runs one simulation per process
-    options = {"num_cpus": 1, "max_calls": 1, "max_retries": retries, "retry_exceptions": True}
+    # Ray reuses its worker processes (warm, as the local ones); each cell closes its simulation
+    options = {"num_cpus": 1, "max_retries": retries, "retry_exceptions": True}
     if os.environ.get(FAULT_KILL_AGENT_ENV):
         options["runtime_env"] = {"env_vars": {FAULT_KILL_AGENT_ENV: os.environ[FAULT_KILL_AGENT_ENV]}}
     remote = ray.remote(**options)(_cell_worker)

@@ -46,6 +46,7 @@ from hcdqn.results import (
     write_summary,
 )
 from hcdqn.scenario import SCHEMA, Settings, load_toml, parse_svo, resolve_config, schema_of, setting
+from hcdqn.subprocess_env import SubprocessEnv
 from hcdqn.task import CrossingEnv
 from hcdqn.video import record_video
 
@@ -419,15 +420,17 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
     log = _TrainingLog(cell, cell_dir / "training.csv", agent.step if agent else None)
     if progress and agent:
         progress(agent.step)
-    # libsumo runs one simulation per process: a SUMO training env lives in a subprocess,
-    # so that the validation env can live here
-    asynchronous = BACKENDS[cell.env_id] == "sumo"
+    # libsumo runs one simulation per process: one SUMO training env runs here and the validation
+    # env in a subprocess; several SUMO training envs run in subprocesses and the validation env here
+    sumo = BACKENDS[cell.env_id] == "sumo"
     with contextlib.ExitStack() as cleanup:  # every env closed, and the log, whatever fails first
         cleanup.callback(log.file.close)
-        envs = make_vector_env([lambda: make_env(cell.env_id, config)] * cfg.num_envs, asynchronous=asynchronous)
+        envs = make_vector_env([lambda: make_env(cell.env_id, config)] * cfg.num_envs, asynchronous=sumo and cfg.num_envs > 1)
         cleanup.callback(envs.close)
-        validation_env = make_env(cell.env_id, config)
-        cleanup.callback(validation_env.close)
+        if spec.validation_episodes:
+            make_validation_env = lambda: make_env(cell.env_id, config)  # noqa: E731
+            validation_env = SubprocessEnv(make_validation_env) if sumo and cfg.num_envs == 1 else make_validation_env()
+            cleanup.callback(validation_env.close)
 
         def validate(agent: DQNAgent) -> float:
             if cell.agent == "dqn-svo":  # the episodes take the cell's angles in turn

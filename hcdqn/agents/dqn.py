@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, schema_of, setting
+from hcdqn.subprocess_env import info_of
 
 CHECKPOINT_FORMAT = "hcdqn-dqn-3"  # 3: torch state_dicts of standard modules and of a torch.optim optimizer
 CHECKPOINT_KEYS = ("obs_shape", "n_actions", "config", "q", "target", "optimizer", "step", "updates", "episodes", "rng", "buffer")
@@ -416,14 +417,8 @@ def finished_episodes(infos: dict, done: np.ndarray) -> list[tuple[int, dict]]:
         if final is None:
             out.append((int(i), {}))
             continue
-        out.append((int(i), {k: _pick(v, i) for k, v in final.items() if not k.startswith("_")}))
+        out.append((int(i), info_of(final, i)))
     return out
-
-
-def _pick(value, i):
-    if isinstance(value, dict):
-        return {k: _pick(v, i) for k, v in value.items() if not k.startswith("_")}
-    return value[i].item() if hasattr(value[i], "item") else value[i]
 
 
 def train(

@@ -519,6 +519,14 @@ class SumoEnv(gym.Env):
             pass
 
 
+def close_running_simulation() -> None:
+    """Close the env that holds this process's libsumo simulation, if one does (a warm worker
+    calls this between cells)."""
+    owner = _active_env() if _active_env is not None else None
+    if owner is not None:
+        owner.close()
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 

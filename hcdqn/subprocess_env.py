@@ -1,0 +1,45 @@
+"""One env in its own spawned process, behind the ``gymnasium.Env`` API.
+
+libsumo runs one simulation per process. A SUMO cell steps its training env in the worker
+itself (several times faster than through a pipe) and keeps the rarely used validation env in
+a subprocess, through gymnasium's ``AsyncVectorEnv`` with one env and no autoreset.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+
+
+def info_of(infos: dict, i: int) -> dict:
+    """Env `i`'s ``info`` from a vector env's batched one (masks dropped, nested dicts too)."""
+    return {k: _pick(v, i) for k, v in infos.items() if not k.startswith("_")}
+
+
+def _pick(value, i):
+    if isinstance(value, dict):
+        return info_of(value, i)
+    return value[i].item() if hasattr(value[i], "item") else value[i]
+
+
+class SubprocessEnv(gym.Env):
+    """``env_fn()`` built and stepped in a spawned process; ``reset`` starts every episode."""
+
+    def __init__(self, env_fn: Callable[[], gym.Env]) -> None:
+        mode = gym.vector.AutoresetMode.DISABLED
+        self.vector = gym.vector.AsyncVectorEnv([env_fn], context="spawn", autoreset_mode=mode)
+        self.observation_space = self.vector.single_observation_space
+        self.action_space = self.vector.single_action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.vector.reset(seed=None if seed is None else [seed], options=options)
+        return obs[0], info_of(infos, 0)
+
+    def step(self, action):
+        obs, rewards, terminated, truncated, infos = self.vector.step(np.array([action]))
+        return obs[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), info_of(infos, 0)
+
+    def close(self) -> None:
+        self.vector.close()

@@ -1,0 +1,135 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+import hcdqn.registration  # noqa: F401  (registers the envs)
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, ReplayBuffer, make_vector_env, td_targets, train
+from hcdqn.agents.dqn_svo import SvoDQNAgent, return_at, step_reward_terms
+from hcdqn.engines import run_experiment
+from hcdqn.errors import ConfigError
+from hcdqn.experiment import ExperimentSpec, make_env, run_episode
+
+
+class Fork(gym.Env):
+    """One decision: action 0 is best for the ego (r_ego 1), 1 for pedestrians (r_ped 1) and 2
+    gives 0.6 to both, so the best action is 0 at 0 deg, 2 at 45 deg and 1 at 90 deg."""
+
+    TERMS = [(1.0, 0.0), (0.0, 1.0), (0.6, 0.6)]
+    observation_space = gym.spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(3)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.ones(2, dtype=np.float32), {"r_ego": 0.0, "r_ped": 0.0}
+
+    def step(self, action):
+        r_ego, r_ped = self.TERMS[int(action)]
+        return np.ones(2, dtype=np.float32), r_ego, True, False, {"r_ego": r_ego, "r_ped": r_ped}
+
+
+def test_one_network_learns_the_best_action_of_each_angle():
+    cfg = DQNConfig(total_steps=1500, learning_starts=100, hidden_sizes=(32,), learning_rate=3e-3, train_freq=1,
+                    target_update_interval=50, exploration_fraction=0.5, svo_range_deg=[-10.0, 90.0])  # fmt: skip
+    envs = make_vector_env([Fork])
+    agent = train(envs, cfg, agent=SvoDQNAgent(envs.single_observation_space, envs.single_action_space, cfg))
+    obs = np.ones(2, dtype=np.float32)
+    assert [agent.at_angle(angle).act(obs) for angle in (0.0, 45.0, 90.0)] == [0, 2, 1]
+    q = agent.at_angle(45.0).q_values(obs)[0]
+    assert q[2] == pytest.approx(0.6 * math.sqrt(2), abs=0.1)  # the mixed reward, learned
+
+
+def _vector_rollout(angle_deg: float, actions: list[int]):
+    envs = make_vector_env([lambda: make_env("crosswalk-v0", {"svo": {"angle_deg": angle_deg}})])
+    obs, _ = envs.reset(seed=[5])
+    steps = []
+    for action in actions:
+        next_obs, reward, terminated, truncated, infos = envs.step(np.array([action]))
+        done = terminated | truncated
+        real_next = next_obs.copy()
+        if done[0]:
+            real_next[0] = infos["final_obs"][0]
+        steps.append((obs, real_next, np.array([action]), reward, terminated, infos, done))
+        obs = next_obs
+    envs.close()
+    return steps
+
+
+def test_relabelled_targets_equal_the_targets_of_an_env_run_at_that_angle():
+    """Transitions stored at 0 deg, relabelled at 60 deg, give the TD targets of the same
+    transitions collected from an env run at 60 deg."""
+    phi = 60.0
+    actions = list(np.random.default_rng(0).choice([0, 3, 4, 5, 5, 5], 200))  # mostly accelerating: episodes end
+    stored, reference = _vector_rollout(0.0, actions), _vector_rollout(phi, actions)
+    assert any(step[6][0] for step in stored)
+    cfg = DQNConfig(batch_size=64, svo_range_deg=[phi, phi], hidden_sizes=(16,))
+    space = make_env("crosswalk-v0", {}).observation_space
+    agent = SvoDQNAgent(space, gym.spaces.Discrete(6), cfg)
+    plain = ReplayBuffer(cfg.buffer_size, agent.obs_dim, cfg.seed)  # the same seed draws the same indices
+    for (obs, nxt, act, _, term, infos, done), (ref_obs, ref_nxt, _, ref_reward, ref_term, _, _) in zip(stored, reference):
+        assert np.array_equal(obs, ref_obs) and np.array_equal(nxt, ref_nxt) and np.array_equal(term, ref_term)
+        agent.remember(obs, nxt, act, None, term, infos, done)
+        plain.add(ref_obs, ref_nxt, act, ref_reward, ref_term)
+    inputs, actions_t, rewards, next_inputs, terminated = agent.sample_batch()
+    ref_obs, ref_actions, ref_rewards, ref_next, ref_terminated = plain.sample(cfg.batch_size)
+    condition = torch.tensor([math.cos(math.radians(phi)), math.sin(math.radians(phi))]).expand(cfg.batch_size, 2)
+    assert torch.equal(inputs[:, :-2], ref_obs) and torch.equal(actions_t, ref_actions)
+    assert torch.allclose(inputs[:, -2:], condition) and torch.allclose(next_inputs[:, -2:], condition)
+    assert torch.allclose(rewards, ref_rewards, atol=1e-5) and rewards.abs().max() > 0
+    with torch.no_grad():
+        relabelled = td_targets(rewards, agent.target(next_inputs), terminated, cfg.gamma, agent.q(next_inputs))
+        direct = td_targets(ref_rewards, agent.target(torch.cat((ref_next, condition), 1)), ref_terminated, cfg.gamma,
+                            agent.q(torch.cat((ref_next, condition), 1)))  # fmt: skip
+    assert torch.allclose(relabelled, direct, atol=1e-5)
+
+
+def test_reward_terms_of_an_ended_episode_come_from_its_final_info():
+    infos = {"r_ego": np.array([0.5, 0.0]), "r_ped": np.array([-0.1, 0.0]),
+             "final_info": {"r_ego": np.array([0.0, -9.0]), "r_ped": np.array([0.0, -5.0])}}  # fmt: skip
+    terms = step_reward_terms(infos, np.array([False, True]))
+    assert terms.tolist() == [[0.5, -0.1], [-9.0, -5.0]]
+
+
+def test_the_return_at_any_angle_is_recomputed_from_its_two_terms():
+    env = make_env("crosswalk-v0", {"svo": {"angle_deg": 30.0}})
+    from hcdqn.agents.rules import YieldPolicy
+
+    metrics = run_episode(env, YieldPolicy(env.unwrapped.config), seed=11)
+    assert metrics["return_ped"] < 0 < metrics["return_ego"]
+    assert return_at(metrics, 30.0) == pytest.approx(metrics["return"], abs=1e-9)
+
+
+def test_a_conditioned_checkpoint_loads_only_as_one(tmp_path):
+    cfg = DQNConfig(hidden_sizes=(8,))
+    agent = SvoDQNAgent(Fork.observation_space, Fork.action_space, cfg)
+    agent.save(tmp_path / "a.pt")
+    assert SvoDQNAgent.load(tmp_path / "a.pt").input_dim == 4
+    with pytest.raises(ConfigError, match="holds a 'dqn-svo' agent; allowed: a 'dqn' checkpoint"):
+        DQNAgent.load(tmp_path / "a.pt")
+
+
+def test_a_sweep_trains_dqn_svo_once_and_simulates_a_rule_once(tmp_path):
+    spec = ExperimentSpec(name="t", agents=["dqn-svo", "yield"], svo=[0.0, 45.0], train_steps=600, eval_episodes=4,
+                          validation_episodes=2, dqn={"learning_starts": 200, "validation_interval": 300})  # fmt: skip
+    assert [c.run_id for c in spec.expand()] == ["crosswalk-v0__dqn-svo__seed0", "crosswalk-v0__yield__seed0"]
+    run_experiment(spec, tmp_path / "run", show_progress=False)
+    episodes = pd.read_csv(tmp_path / "run" / "episodes.csv")
+    assert episodes.groupby(["agent", "svo_deg"]).size().to_dict() == {
+        ("dqn-svo", 0.0): 4, ("dqn-svo", 45.0): 4, ("yield", 0.0): 4, ("yield", 45.0): 4
+    }
+    training = pd.read_csv(tmp_path / "run" / "training.csv")
+    assert set(training["run_id"]) == {"crosswalk-v0__dqn-svo__seed0"}
+    cell = tmp_path / "run" / "cells" / "crosswalk-v0__dqn-svo__seed0"
+    assert {p.name for p in cell.glob("trajectory_*.csv")} == {"trajectory_crosswalk-v0_svo0.csv", "trajectory_crosswalk-v0_svo45.csv"}
+    # the rule's rows at 45 deg: its 0 deg episodes, return recomputed; the same as a run at 45 deg
+    rule = episodes[episodes["agent"] == "yield"].set_index(["svo_deg", "episode"])
+    same = [c for c in rule.columns if c not in ("return",)]
+    assert rule.loc[0.0, same].equals(rule.loc[45.0, same])
+    direct = ExperimentSpec(name="d", agents=["yield"], svo=[45.0], eval_episodes=4)
+    run_experiment(direct, tmp_path / "direct", show_progress=False)
+    at45 = pd.read_csv(tmp_path / "direct" / "episodes.csv").set_index("episode")
+    assert np.allclose(rule.loc[45.0, "return"], at45["return"], atol=1e-9)
+    assert rule.loc[45.0, "collision"].equals(at45["collision"])

@@ -193,6 +193,8 @@ def plot_risk(plots: Path) -> Path:
 
 
 def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
+    """Four panels against the SVO angle, 95% intervals clipped at each metric's range (no
+    negative times or distances), the legend below the panels, off the data."""
     groups = summary.groupby(["env_id", "agent"])
     if summary["svo_deg"].nunique() < 2:
         return None
@@ -200,22 +202,28 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
         ("ego_travel_time_s_mean", "ego travel time [s]"),
         ("ped_wait_s_mean", "pedestrian waiting [s]"),
         ("min_distance_m_mean", "min distance [m]"),
-        ("collision_rate", "collision rate"),
+        ("collision_rate", "collision rate (Wilson 95%)"),
     ]
-    fig, axes = plt.subplots(1, 4, figsize=(14, 3.4))
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.8))
     for (env_id, agent), rows in groups:
         rows = rows.sort_values("svo_deg")
         for ax, (column, label) in zip(axes, panels):
+            mean = rows[column]
             if column == "collision_rate":
-                low, high = rows["collision_wilson_low"], rows["collision_wilson_high"]
-                ax.errorbar(rows["svo_deg"], rows[column], yerr=[rows[column] - low, high - rows[column]], marker="o", capsize=3, label=f"{agent} @ {env_id}")
+                below, above = mean - rows["collision_wilson_low"], rows["collision_wilson_high"] - mean
             else:
-                ci = rows[column.replace("_mean", "_ci95")].fillna(0)
-                ax.errorbar(rows["svo_deg"], rows[column], yerr=ci, marker="o", capsize=3, label=f"{agent} @ {env_id}")
+                above = rows[column.replace("_mean", "_ci95")].fillna(0)
+                below = np.minimum(above, mean)  # these metrics are >= 0
+            ax.errorbar(rows["svo_deg"], mean, yerr=[below, above], marker="o", capsize=3, label=f"{agent} @ {env_id}")
             ax.set(xlabel="SVO angle phi [deg]", ylabel=label)
-    axes[0].legend(fontsize=6)
+            ax.set_ylim(bottom=0)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
     fig.suptitle("SVO sweep: ego efficiency against pedestrian welfare")
-    return _save(fig, plots / "svo_sweep.png")
+    fig.tight_layout(rect=(0, 0.1 + 0.05 * ((len(labels) - 1) // 4), 1, 1))
+    fig.savefig(plots / "svo_sweep.png", dpi=110)
+    plt.close(fig)
+    return plots / "svo_sweep.png"
 
 
 def plot_results(out: Path) -> list[Path]:

@@ -7,7 +7,8 @@ import sys
 
 import pytest
 
-CORE = ["interface", "task", "reward", "risk", "metrics", "discretiser", "pedestrian_model", "scenario", "registration", "path", "errors"]
+CORE = ["interface", "task", "reward", "risk", "metrics", "discretiser", "pedestrian_model", "scenario", "registration", "path", "errors",
+        "subprocess_env"]
 SIMULATORS = ["highway_env", "libsumo", "traci", "torch"]
 
 
@@ -31,5 +32,5 @@ def test_a_backend_imports_the_core_only(backend, other):
 
 
 def test_agents_import_no_backend():
-    loaded = loaded_after(["hcdqn.agents.dqn", "hcdqn.agents.qlearning", "hcdqn.agents.rules", "hcdqn.agents.training"])
+    loaded = loaded_after(["hcdqn.agents.dqn", "hcdqn.agents.dqn_svo", "hcdqn.agents.qlearning", "hcdqn.agents.rules", "hcdqn.agents.training"])
     assert not [m for m in loaded if m.startswith("hcdqn.backends") or m.split(".")[0] in ("highway_env", "libsumo", "traci")]

@@ -58,7 +58,13 @@ def _process_main(conn, parent: int) -> None:
     """A local worker process: runs cells until told to stop (``None``), sending back
     ("ok", result) or ("error", message) for each."""
     exit_with_parent(parent)
-    while (task := conn.recv()) is not None:
+    while True:
+        try:
+            task = conn.recv()
+        except EOFError:  # the parent is gone
+            break
+        if task is None:
+            break
         cell, spec, out, resume = task
         try:
             conn.send(("ok", _cell_worker(cell, spec, out, resume)))

@@ -133,3 +133,8 @@ def test_a_sweep_trains_dqn_svo_once_and_simulates_a_rule_once(tmp_path):
     at45 = pd.read_csv(tmp_path / "direct" / "episodes.csv").set_index("episode")
     assert np.allclose(rule.loc[45.0, "return"], at45["return"], atol=1e-9)
     assert rule.loc[45.0, "collision"].equals(at45["collision"])
+
+
+def test_an_env_without_the_two_reward_terms_is_refused_in_one_line():
+    with pytest.raises(ConfigError, match=r"needs info\['r_ego'\] and info\['r_ped'\]"):
+        step_reward_terms({"r_ego": np.zeros(1)}, np.zeros(1, dtype=bool))

@@ -184,6 +184,41 @@ def test_a_dying_worker_is_reported_and_the_sweep_goes_on(tmp_path, monkeypatch)
     assert set(pd.read_csv(tmp_path / "episodes.csv")["agent"]) == {"yield"}
 
 
+def _count_workers(monkeypatch) -> list:
+    from hcdqn import engines
+
+    started, start = [], engines._Worker.__init__
+
+    def counting(self, context):
+        start(self, context)
+        started.append(self.process.pid)
+
+    monkeypatch.setattr(engines._Worker, "__init__", counting)
+    return started
+
+
+def test_warm_workers_run_cell_after_cell_and_a_dead_one_is_replaced(tmp_path, monkeypatch):
+    """Two SUMO cells in turn in one process: each closes its simulation for the next."""
+    from hcdqn.engines import run_experiment
+    from hcdqn.experiment import ExperimentSpec
+
+    spec = ExperimentSpec(envs=["sumo-crosswalk-v0", "crosswalk-v0"], agents=["yield", "constant", "ttc"], svo=[0.0, 45.0],
+                          eval_episodes=2, scenario={"duration_s": 5.0}).validate()  # fmt: skip
+    started = _count_workers(monkeypatch)
+    run_experiment(spec, tmp_path / "warm", workers=2, show_progress=False)
+    assert len(started) == 2 and not (tmp_path / "warm" / "failed.csv").read_text().strip().count("\n")
+    run_experiment(spec, tmp_path / "inline", workers=1, show_progress=False)
+    warm, inline = (pd.read_csv(tmp_path / f / "episodes.csv").sort_values(["run_id", "svo_deg", "episode"]).reset_index(drop=True)
+                    for f in ("warm", "inline"))  # fmt: skip
+    assert len(warm) == 6 * 2 * 2
+    pd.testing.assert_frame_equal(warm, inline)
+    started.clear()
+    monkeypatch.setenv("HCDQN_FAULT_KILL_AGENT", "constant")
+    run_experiment(spec, tmp_path / "killed", workers=2, retries=0, show_progress=False)
+    assert 3 <= len(started) <= 2 + 2  # a fresh worker after a death, where cells are left to run; none otherwise
+    assert len(pd.read_csv(tmp_path / "killed" / "failed.csv")) == 2
+
+
 def test_resume_skips_completed_cells_and_drops_partial_rows(tmp_path):
     from hcdqn.engines import run_experiment
     from hcdqn.experiment import ExperimentSpec

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from hcdqn.agents.dqn import DQNAgent, DQNConfig
+from hcdqn.errors import ConfigError
 
 
 def angle_condition(angles_deg) -> np.ndarray:
@@ -40,6 +41,8 @@ def return_at(metrics: dict, angle_deg: float) -> float:
 def step_reward_terms(infos: dict, done: np.ndarray) -> np.ndarray:
     """(r_ego, r_ped) of each env's last step, from a SAME_STEP-autoreset vector env's ``info``
     (an env that just ended reports them in ``final_info``; its ``info`` is the reset one)."""
+    if "r_ego" not in infos or "r_ped" not in infos:
+        raise ConfigError("agent = 'dqn-svo' needs info['r_ego'] and info['r_ped'] from its env; allowed: an hcdqn env")
     terms = np.stack((np.asarray(infos["r_ego"], dtype=np.float64), np.asarray(infos["r_ped"], dtype=np.float64)), axis=1)
     if done.any():
         final = infos["final_info"]

@@ -11,7 +11,7 @@ from hcdqn.agents.dqn import DQNAgent, DQNConfig, ReplayBuffer, make_vector_env,
 from hcdqn.agents.dqn_svo import SvoDQNAgent, return_at, step_reward_terms
 from hcdqn.engines import run_experiment
 from hcdqn.errors import ConfigError
-from hcdqn.experiment import ExperimentSpec, make_env, run_episode
+from hcdqn.experiment import ExperimentSpec, evaluate_run, make_env, run_episode
 
 
 class Fork(gym.Env):
@@ -124,6 +124,9 @@ def test_a_sweep_trains_dqn_svo_once_and_simulates_a_rule_once(tmp_path):
     assert set(training["run_id"]) == {"crosswalk-v0__dqn-svo__seed0"}
     cell = tmp_path / "run" / "cells" / "crosswalk-v0__dqn-svo__seed0"
     assert {p.name for p in cell.glob("trajectory_*.csv")} == {"trajectory_crosswalk-v0_svo0.csv", "trajectory_crosswalk-v0_svo45.csv"}
+    evaluated = evaluate_run(cell, "sumo-crosswalk-v0", 2, tmp_path / "on_sumo")  # hcdqn evaluate: every angle again
+    assert evaluated.set_index("svo_deg")["n"].to_dict() == {0.0: 2, 45.0: 2}
+    assert set(evaluated["agent"]) == {"dqn-svo<-crosswalk-v0"}
     # the rule's rows at 45 deg: its 0 deg episodes, return recomputed; the same as a run at 45 deg
     rule = episodes[episodes["agent"] == "yield"].set_index(["svo_deg", "episode"])
     same = [c for c in rule.columns if c not in ("return",)]

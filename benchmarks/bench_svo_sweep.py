@@ -30,7 +30,8 @@ import pandas as pd
 
 from hcdqn.engines import run_experiment
 from hcdqn.experiment import load_spec
-from hcdqn.results import wilson_interval
+from hcdqn.plots import plot_sweep
+from hcdqn.results import wilson_interval, write_summary
 
 KEY_ANGLES = (0.0, 45.0, 90.0)
 
@@ -77,6 +78,14 @@ def check_goals(table: pd.DataFrame, times: dict, same_angles: bool) -> list[tup
     return goals
 
 
+def combine(out: Path, frames: list[pd.DataFrame]) -> Path:
+    """Both halves' rows in ``OUT/both`` (episodes.csv, summary.csv), and the sweep figure."""
+    both = out / "both"
+    (both / "plots").mkdir(parents=True, exist_ok=True)
+    pd.concat(frames).to_csv(both / "episodes.csv", index=False)
+    return plot_sweep(both / "plots", write_summary(both))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--spec", default="experiments/svo_sweep.toml")
@@ -107,6 +116,7 @@ def main() -> None:
         print(f"{agent}: {len(half.expand())} cells, {times[agent]:.0f} s", flush=True)
     table = pooled(pd.concat(frames))
     table.to_csv(out / "pooled.csv", index=False)
+    combine(out, frames)
     with pd.option_context("display.width", 200, "display.max_rows", 100):
         print(table.round(4).to_string(index=False))
     if args.per_angle_svo:

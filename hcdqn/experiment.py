@@ -186,6 +186,14 @@ class ExperimentSpec(Settings):
         for cell in self.expand():
             if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
                 raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
+            if cell.agent == "dqn-svo":
+                low, high = dqn_config(self, cell).svo_range_deg
+                outside = [a for a in cell.angles if not low <= a <= high]
+                if outside:
+                    raise ConfigError(
+                        f"svo = {outside[0]:g} is invalid for agent 'dqn-svo'; allowed: angles in dqn.svo_range_deg "
+                        f"[{low:g}, {high:g}], the angles it learns (widen it to learn more)"
+                    )
 
     def expand(self) -> list[Cell]:
         pairs = [(c["agent"], c["svo"]) for c in self.cells] or [

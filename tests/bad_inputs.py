@@ -46,6 +46,8 @@ CASES = [
     compare_case("svo-repeated", ["--svo", "egoistic,0", "--out", "{d}/o"], "svo = [0.0, 0.0] is invalid; allowed: distinct values"),
     compare_case("svo-nan", ["--svo", "nan", "--out", "{d}/o"], "svo = nan is invalid"),
     compare_case("agents-unknown", ["--agents", "ppo", "--out", "{d}/o"], "agent = 'ppo' is invalid; allowed: one of dqn"),
+    compare_case("dqn-svo-angle-outside-its-range", ["--agents", "dqn-svo", "--svo", "-60", "--out", "{d}/o"],
+                 "svo = -60 is invalid for agent 'dqn-svo'; allowed: angles in dqn.svo_range_deg [-45, 90]"),
     compare_case("agents-empty", ["--agents", "", "--out", "{d}/o"], "agents = [] is invalid; allowed: a non-empty list"),
     compare_case("agents-repeated", ["--agents", "constant,constant", "--out", "{d}/o"], "agents = ['constant', 'constant'] is invalid; allowed: distinct"),
     compare_case("seeds-repeated", ["--seeds", "0,0", "--out", "{d}/o"], "seeds = [0, 0] is invalid; allowed: distinct values"),

@@ -214,7 +214,8 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
             else:
                 above = rows[column.replace("_mean", "_ci95")].fillna(0)
                 below = np.minimum(above, mean)  # these metrics are >= 0
-            ax.errorbar(rows["svo_deg"], mean, yerr=[below, above], marker="o", capsize=3, label=f"{agent} @ {env_id}")
+            yerr = [np.clip(below, 0, None), np.clip(above, 0, None)]  # a Wilson bound may sit 1e-17 past its rate
+            ax.errorbar(rows["svo_deg"], mean, yerr=yerr, marker="o", capsize=3, label=f"{agent} @ {env_id}")
             ax.set(xlabel="SVO angle phi [deg]", ylabel=label)
             ax.set_ylim(bottom=0)
     handles, labels = axes[0].get_legend_handles_labels()

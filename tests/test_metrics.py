@@ -57,3 +57,19 @@ def test_clearance_geometry():
     assert clearance(-2.0, 0.5, 4.5, 1.8) == 0.0  # beside, touching
     assert clearance(-6.5, 0.0, 4.5, 1.8) == pytest.approx(2.0)  # behind the rear
     assert clearance(1.0, 1.9, 4.5, 1.8) == pytest.approx(math.hypot(1.0, 1.0))
+
+
+def test_the_sweep_plot_takes_a_wilson_bound_a_hair_past_its_rate(tmp_path):
+    """A rate of 0 with a lower bound of 1e-17 (floating point) drew a negative error bar."""
+    import pandas as pd
+
+    from hcdqn.plots import plot_sweep
+    from hcdqn.results import summary_columns
+
+    rows = []
+    for angle, rate in ((0.0, 0.0), (45.0, 0.02)):
+        row = dict.fromkeys(summary_columns(), 1.0)
+        row.update(env_id="crosswalk-v0", agent="dqn", svo_deg=angle, collision_rate=rate, collision_wilson_low=rate + 1e-17,
+                   collision_wilson_high=rate + 0.01, ped_wait_s_mean=0.1, ped_wait_s_ci95=0.5)  # fmt: skip
+        rows.append(row)
+    assert plot_sweep(tmp_path, pd.DataFrame(rows)).stat().st_size > 0

@@ -3,7 +3,7 @@ SVO-conditioned DQN per seed for every angle (``dqn-svo``); then the issue's goa
 the evaluation rows.
 
     python benchmarks/bench_svo_sweep.py [--spec experiments/svo_sweep.toml] [--out results/svo_bench]
-        [--envs crosswalk-v0] [--steps 150000] [--per-angle-svo 0,45,90] [--workers 2]
+        [--envs crosswalk-v0] [--steps 150000] [--svo ...] [--per-angle-svo 0,45,90] [--workers 2]
 
 Each half is an ordinary experiment (``OUT/dqn``, ``OUT/dqn-svo``), resumable with ``--resume``
 (a resumed half's time then counts only what ran after the resume). ``--per-angle-svo`` trains
@@ -92,12 +92,14 @@ def main() -> None:
     parser.add_argument("--out", default="results/svo_bench")
     parser.add_argument("--envs", help="comma-separated; default: the spec's")
     parser.add_argument("--steps", type=int, help="training steps; default: the spec's")
-    parser.add_argument("--per-angle-svo", help="comma-separated angles of the per-angle half; default: the spec's")
+    parser.add_argument("--svo", help="comma-separated angles of both halves; default: the spec's")
+    parser.add_argument("--per-angle-svo", help="comma-separated angles of the per-angle half; default: --svo")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args()
     spec = load_spec(args.spec)
-    changes = {k: v for k, v in {"envs": args.envs and args.envs.split(","), "train_steps": args.steps}.items() if v}
+    angles = args.svo and [float(a) for a in args.svo.split(",")]
+    changes = {k: v for k, v in {"envs": args.envs and args.envs.split(","), "train_steps": args.steps, "svo": angles}.items() if v}
     spec = dataclasses.replace(spec, **changes)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

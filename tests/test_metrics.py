@@ -73,3 +73,11 @@ def test_the_sweep_plot_takes_a_wilson_bound_a_hair_past_its_rate(tmp_path):
                    collision_wilson_high=rate + 0.01, ped_wait_s_mean=0.1, ped_wait_s_ci95=0.5)  # fmt: skip
         rows.append(row)
     assert plot_sweep(tmp_path, pd.DataFrame(rows)).stat().st_size > 0
+
+
+def test_wilson_bounds_are_exact_at_zero_and_at_all():
+    from hcdqn.results import wilson_interval
+
+    assert wilson_interval(0, 1500)[0] == 0.0 and wilson_interval(1500, 1500)[1] == 1.0
+    low, high = wilson_interval(3, 1500)
+    assert 0.0 < low < 3 / 1500 < high < 0.01

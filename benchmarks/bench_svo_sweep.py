@@ -112,7 +112,7 @@ def main() -> None:
             half = dataclasses.replace(half, svo=[float(a) for a in args.per_angle_svo.split(",")])
         start = time.perf_counter()
         run_experiment(half, out / agent, workers=args.workers, resume=args.resume, show_progress=False)
-        times[agent] = times.get(agent, 0.0) + time.perf_counter() - start if args.resume else time.perf_counter() - start
+        times[agent] = (times.get(agent, 0.0) if args.resume else 0.0) + time.perf_counter() - start
         times_path.write_text(json.dumps(times))
         frames.append(pd.read_csv(out / agent / "episodes.csv"))
         print(f"{agent}: {len(half.expand())} cells, {times[agent]:.0f} s", flush=True)

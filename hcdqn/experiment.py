@@ -203,8 +203,12 @@ class ExperimentSpec(Settings):
         for agent, svo in pairs:
             if agent in ANGLE_FREE_AGENTS:
                 angles[agent] = (*angles.get(agent, ()), svo)
-        runs = [(a, s, ()) for a, s in pairs if a not in ANGLE_FREE_AGENTS] + [(a, s[0], s) for a, s in angles.items()]
-        runs.sort(key=lambda run: [a for a, _ in pairs].index(run[0]))  # stable: the agents' order, then the angles'
+        runs = []  # (agent, angle, eval_svo): an angle-free agent once, where it first appears
+        for agent, svo in pairs:
+            if agent not in ANGLE_FREE_AGENTS:
+                runs.append((agent, svo, ()))
+            elif svo == angles[agent][0]:
+                runs.append((agent, svo, angles[agent]))
         variants = [v["name"] for v in self.variants] or [""]
         return [
             Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant if agent in LEARNING_AGENTS else "", eval_svo)
@@ -359,10 +363,10 @@ def run_cell(
     else:
         policy, training_rows = make_rule(cell.agent, resolved), []
     atomic_write_text(cell_dir / "run.json", json.dumps(run_info, indent=2, default=str))
-    episode_rows = []
+    episode_rows, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]
     for eval_env in cell.eval_envs:
         task = config if eval_env == cell.env_id else task_config(resolved)
-        episode_rows += evaluate_cell(cell, policy, eval_env, task, spec.eval_episodes, cell_dir, EPISODE_SEED_BASES[spec.episode_seeds])
+        episode_rows += evaluate_cell(cell, policy, eval_env, task, spec.eval_episodes, cell_dir, seed_base)
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
 
 

@@ -214,7 +214,7 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
             else:
                 above = rows[column.replace("_mean", "_ci95")].fillna(0)
                 below = np.minimum(above, mean)  # these metrics are >= 0
-            yerr = [np.clip(below, 0, None), np.clip(above, 0, None)]  # a Wilson bound may sit 1e-17 past its rate
+            yerr = [np.clip(below, 0, None), np.clip(above, 0, None)]  # a summary read back may round a bound past its rate
             ax.errorbar(rows["svo_deg"], mean, yerr=yerr, marker="o", capsize=3, label=f"{agent} @ {env_id}")
             ax.set(xlabel="SVO angle phi [deg]", ylabel=label)
             ax.set_ylim(bottom=0)

@@ -48,7 +48,8 @@ def _add_common(p: argparse.ArgumentParser, *, svo_default: str, agents_default:
     p.add_argument("--seeds", default="0", help="training seeds, comma-separated")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per cell")
     p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")
-    p.add_argument("--scenario", default=None, help="a scenario TOML whose keys override the env's defaults")
+    p.add_argument("--scenario", default=None, help="a scene to train on (a name in scenarios/, e.g. train_mix, or a TOML path); its keys go over the env's default")
+    p.add_argument("--eval-scenarios", default=None, help="scenes to evaluate on, comma-separated (default: the training scene)")
     _add_run_options(p)
 
 
@@ -86,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--out", required=True, help="results folder for episodes.csv and summary.csv")
     p.add_argument("--video", default=None, help="record the first episode as MP4 into this folder (crosswalk-v0, video extra)")
+    p.add_argument("--scenario", default=None, help="a scene to evaluate in (a name in scenarios/ or a TOML path), its keys over the run's")
 
     p = sub.add_parser("plot", help="write the figures of a results folder to RESULTS/plots")
     p.add_argument("results", help="a results folder")
@@ -109,7 +111,6 @@ def _envs(args) -> list[str]:
 
 def _spec_from_flags(args, name: str):
     from hcdqn.experiment import ExperimentSpec
-    from hcdqn.scenario import scenario_overrides
 
     return ExperimentSpec(
         name=name,
@@ -119,7 +120,8 @@ def _spec_from_flags(args, name: str):
         seeds=_ints(args.seeds, "--seeds"),
         train_steps=args.steps,
         eval_episodes=args.episodes,
-        scenario=scenario_overrides(args.scenario) if args.scenario else {},
+        train_scenario=args.scenario or "",
+        eval_scenarios=_list(args.eval_scenarios or ""),
     )
 
 
@@ -127,8 +129,8 @@ def print_summary(summary) -> None:
     if summary is None or not len(summary):
         print("no completed cells")
         return
-    view = summary[["env_id", "agent", "svo_deg", "n"] + [c for c, _ in SUMMARY_VIEW]].copy()
-    view.columns = ["env", "agent", "svo", "n"] + [name for _, name in SUMMARY_VIEW]
+    view = summary[["env_id", "scenario", "agent", "svo_deg", "n"] + [c for c, _ in SUMMARY_VIEW]].copy()
+    view.columns = ["env", "scene", "agent", "svo", "n"] + [name for _, name in SUMMARY_VIEW]
     low, high = summary["collision_wilson_low"], summary["collision_wilson_high"]
     view["collision"] = [f"{r:.3f} [{lo:.3f},{hi:.3f}]" for r, lo, hi in zip(summary["collision_rate"], low, high)]
     print(view.to_string(index=False, float_format=lambda x: f"{x:.3f}"))
@@ -189,7 +191,7 @@ def cmd_evaluate(args) -> int:
 
     if args.episodes < 1:
         raise ConfigError(f"--episodes = {args.episodes} is invalid; allowed: an integer >= 1")
-    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, args.out, args.video))
+    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, args.out, args.video, args.scenario))
     return 0
 
 

@@ -64,6 +64,7 @@ EXPERIMENT_DQN_DEFAULTS = {"checkpoint_interval": 10_000, "save_buffer": True, "
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recipes, disjoint from both
 EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}
+DEFAULT_SCENE = "default"  # the scenario column of an env's own default scene
 
 
 @dataclass(frozen=True)
@@ -95,10 +96,11 @@ class Cell:
         """The agent column of its episodes on `env_id`: ``dqn<-crosswalk-v0`` where it was trained elsewhere."""
         return self.label if env_id == self.env_id else f"{self.label}<-{self.env_id}"
 
-    def episode_rows(self, env_id: str, results: list[dict], svo_deg: float, run_id: str | None = None) -> list[dict]:
-        """``episodes.csv`` rows of its evaluation on `env_id` at `svo_deg`, one per metrics dict."""
+    def episode_rows(self, env_id: str, results: list[dict], svo_deg: float, run_id: str | None = None,
+                     scenario: str = DEFAULT_SCENE) -> list[dict]:  # fmt: skip
+        """``episodes.csv`` rows of its evaluation on `env_id` (in `scenario`) at `svo_deg`, one per metrics dict."""
         head = {"run_id": run_id or self.run_id, "env_id": env_id, "backend": BACKENDS[env_id], "agent": self.label_on(env_id),
-                "svo_deg": svo_deg, "seed": self.seed}  # fmt: skip
+                "svo_deg": svo_deg, "seed": self.seed, "scenario": scenario}  # fmt: skip
         return [{**head, "episode": i, **metrics} for i, metrics in enumerate(results)]
 
 
@@ -120,7 +122,9 @@ class ExperimentSpec(Settings):
     eval_episodes: int = setting(100, "int", 1)
     eval_envs: list[str] = setting([], "strs", help="empty: evaluate on the training env")
     cells: list[dict] = setting([], "tables", help="explicit cells instead of the product")
-    scenario: dict = setting({}, "table", help="config overrides for every env")
+    scenario: dict = setting({}, "table", help="config overrides for every env (over train_scenario)")
+    train_scenario: str = setting("", "str", help="a scene file (a name in scenarios/ or a path) every cell trains on; empty: the env's default")
+    eval_scenarios: list[str] = setting([], "strs", help="scenes every cell is evaluated on (each over the env's default); empty: the training scene")
     dqn: dict = setting({}, "table")
     qlearning: dict = setting({}, "table")
     variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}}], learning agents only")
@@ -164,12 +168,14 @@ class ExperimentSpec(Settings):
                 if not isinstance(variant.get(key, {}), dict):
                     raise ConfigError(f"variants.{key} = {variant[key]!r} is invalid; allowed: a table")
         _refuse_repeats("variants.name", [v["name"] for v in self.variants])
-        svo = self.scenario.get("svo")
-        if isinstance(svo, dict) and "angle_deg" in svo:
-            raise ConfigError(
-                f"scenario svo.angle_deg = {svo['angle_deg']!r} is invalid in an experiment; allowed: leave it out (each "
-                "cell's angle comes from svo, --svo or cells)"
-            )
+        _refuse_repeats("eval_scenarios", self.eval_scenarios)
+        for where, table in [("scenario", self.scenario), *((f"scene '{s}'", scene_overrides(s)) for s in self.scenes())]:
+            svo = table.get("svo")
+            if isinstance(svo, dict) and "angle_deg" in svo:
+                raise ConfigError(
+                    f"{where} svo.angle_deg = {svo['angle_deg']!r} is invalid in an experiment; allowed: leave it out (each "
+                    "cell's angle comes from svo, --svo or cells)"
+                )
         for section in ("dqn", "qlearning"):
             for table in [getattr(self, section), *(v.get(section, {}) for v in self.variants)]:
                 for key, instead in (("total_steps", "train_steps"), ("seed", "seeds")):
@@ -182,7 +188,12 @@ class ExperimentSpec(Settings):
             DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
-            resolved_env_config(env_id, env_config(env_id, self.scenario, 0.0))  # every config error, up front
+            resolved_env_config(env_id, env_config(env_id, self.training_overrides(), 0.0))  # every config error, up front
+            for scene in self.eval_scenarios:
+                try:
+                    resolved_env_config(env_id, env_config(env_id, with_scene(self.training_overrides(), scene), 0.0))
+                except ConfigError as exc:
+                    raise ConfigError(f"eval_scenarios: scene '{scene}' on {env_id}: {exc}") from None
         for cell in self.expand():
             if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
                 raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
@@ -218,10 +229,49 @@ class ExperimentSpec(Settings):
             for seed in self.seeds
         ]
 
+    def scenes(self) -> list[str]:
+        """The scene files the spec names."""
+        return [s for s in (self.train_scenario, *self.eval_scenarios) if s]
+
+    def training_overrides(self) -> dict:
+        """The env config of every training env: the train_scenario's keys, then the scenario table's."""
+        return merge_tables(scene_overrides(self.train_scenario), self.scenario) if self.train_scenario else self.scenario
+
+    def training_scene(self) -> str:
+        """The scenario column of evaluations on the training scene."""
+        return Path(self.train_scenario).stem if self.train_scenario else DEFAULT_SCENE
+
+    def evaluation_scenes(self, overrides: dict) -> list[tuple[str, dict]]:
+        """(scenario column, env config) of each scene the cells are evaluated on, from the
+        training config `overrides`: the training scene, or each of eval_scenarios."""
+        if not self.eval_scenarios:
+            return [(self.training_scene(), overrides)]
+        return [(Path(s).stem, with_scene(overrides, s)) for s in self.eval_scenarios]
+
     def overrides(self, cell: Cell, agent: str) -> dict:
         """The hyperparameter overrides of `agent` ("dqn" or "qlearning") for `cell`."""
         variant = next((v for v in self.variants if v["name"] == cell.variant), {})
         return {**getattr(self, agent), **variant.get(agent, {})}
+
+
+def scene_overrides(scene: str) -> dict:
+    """A scene file's keys (a name in scenarios/ or a path)."""
+    from hcdqn.scenario import scenario_overrides
+
+    return scenario_overrides(scene)
+
+
+def merge_tables(base: dict, over: dict) -> dict:
+    """`over`'s keys over `base`'s, table by table."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        out[key] = merge_tables(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "scenes" else copy.deepcopy(value)
+    return out
+
+
+def with_scene(overrides: dict, scene: str) -> dict:
+    """A training config evaluated on `scene`: without its mixture, the scene's keys over it."""
+    return merge_tables({k: v for k, v in overrides.items() if k != "scenes"}, scene_overrides(scene))
 
 
 def _refuse_repeats(key: str, values: list) -> None:
@@ -353,7 +403,7 @@ def run_cell(
     start = time.perf_counter()
     cell_dir = out / "cells" / cell.run_id
     cell_dir.mkdir(parents=True, exist_ok=True)
-    config = env_config(cell.env_id, spec.scenario, cell.svo_deg)
+    config = env_config(cell.env_id, spec.training_overrides(), cell.svo_deg)
     resolved = resolved_env_config(cell.env_id, config, cell.agent == "native")
     run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
     if cell.agent in DQN_AGENTS:
@@ -366,32 +416,37 @@ def run_cell(
     episode_rows, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]
     for eval_env in cell.eval_envs:
         task = config if eval_env == cell.env_id else task_config(resolved)
-        episode_rows += evaluate_cell(cell, policy, eval_env, task, spec.eval_episodes, cell_dir, seed_base)
+        for scene, scene_config in spec.evaluation_scenes(task):
+            episode_rows += evaluate_cell(cell, policy, eval_env, scene_config, spec.eval_episodes, cell_dir, seed_base,
+                                          scene=scene, tag_scene=bool(spec.eval_scenarios))  # fmt: skip
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
 
 
 def evaluate_cell(
     cell: Cell, policy, env_id: str, config: dict, episodes: int, cell_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE,
-    run_id: str | None = None, video_dir: Path | None = None,
+    run_id: str | None = None, video_dir: Path | None = None, scene: str = DEFAULT_SCENE, tag_scene: bool = False,
 ) -> list[dict]:
-    """``episodes.csv`` rows of `policy` (the cell's) on `env_id` at each of the cell's angles.
+    """``episodes.csv`` rows of `policy` (the cell's) on `env_id` in `scene` at each of the cell's angles.
 
     dqn-svo runs once per angle, conditioned on it. A rule or SUMO's driver runs once: its
     episodes are the same at every angle, and each angle's return is recomputed from the
-    episode's ``return_ego`` and ``return_ped`` (``return_at``)."""
+    episode's ``return_ego`` and ``return_ped`` (``return_at``). With `tag_scene`, the
+    trajectory and visit files are named by the scene too."""
     native, rows = cell.agent == "native", []
+    base_tag = f"{env_id}_{scene}" if tag_scene else env_id
     if cell.agent == "dqn-svo":
         for angle in cell.angles:
-            tag = f"{env_id}_svo{angle:g}" if len(cell.angles) > 1 else env_id
+            tag = f"{base_tag}_svo{angle:g}" if len(cell.angles) > 1 else base_tag
             results = evaluate(policy.at_angle(angle), env_id, env_config(env_id, config, angle), episodes, native,
                                cell_dir, video_dir, seed_base, tag)  # fmt: skip
-            rows += cell.episode_rows(env_id, results, angle, run_id)
+            rows += cell.episode_rows(env_id, results, angle, run_id, scene)
         return rows
-    results = evaluate(policy, env_id, env_config(env_id, config, cell.svo_deg), episodes, native, cell_dir, video_dir, seed_base)
+    results = evaluate(policy, env_id, env_config(env_id, config, cell.svo_deg), episodes, native, cell_dir, video_dir,
+                       seed_base, base_tag)  # fmt: skip
     if cell.agent not in ANGLE_FREE_AGENTS:
-        return cell.episode_rows(env_id, results, cell.svo_deg, run_id)
+        return cell.episode_rows(env_id, results, cell.svo_deg, run_id, scene)
     for angle in cell.angles:
-        rows += cell.episode_rows(env_id, [{**m, "return": return_at(m, angle)} for m in results], angle, run_id)
+        rows += cell.episode_rows(env_id, [{**m, "return": return_at(m, angle)} for m in results], angle, run_id, scene)
     return rows
 
 
@@ -529,8 +584,11 @@ def load_policy(run_dir: Path, observation_space=None, action_space=None, info: 
     return info, make_rule(agent, resolve_config(info["task_config"]))
 
 
-def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: str | Path, video: str | None = None) -> pd.DataFrame:
-    """``hcdqn evaluate``: a saved cell on any env, its rows replacing earlier ones of the same evaluation."""
+def evaluate_run(
+    run_dir: Path, env_id: str, episodes: int, out: str | Path, video: str | None = None, scenario: str | None = None
+) -> pd.DataFrame:
+    """``hcdqn evaluate``: a saved cell on any env (in any scene: its keys over the run's task), its rows
+    replacing earlier ones of the same evaluation."""
     if env_id not in ENV_IDS:
         raise ConfigError(f"--env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
     info = read_run_info(run_dir)
@@ -538,20 +596,22 @@ def evaluate_run(run_dir: Path, env_id: str, episodes: int, out: str | Path, vid
     native = cell["agent"] == "native"
     if native and BACKENDS[env_id] != "sumo":
         raise ConfigError(f"agent = 'native' is invalid on {env_id}; allowed: SUMO envs only (SUMO's own driver)")
-    config = env_config(env_id, info["task_config"], cell["svo_deg"])
+    task = with_scene(info["task_config"], scenario) if scenario else info["task_config"]
+    config = env_config(env_id, task, cell["svo_deg"])
     resolved = resolved_env_config(env_id, config, native)
     _, policy = load_policy(run_dir, observation_space(resolved), action_space(resolved), info=info)
+    scene = Path(scenario).stem if scenario else DEFAULT_SCENE
     run = Cell(cell["env_id"], cell["agent"], float(cell["svo_deg"]), int(cell["seed"]), variant=cell.get("variant", ""),
                eval_svo=tuple(cell.get("eval_svo", ())))  # fmt: skip
     out = ensure_writable(out)
     lock = FolderLock(out)
     try:
-        key = (info["run_id"], env_id, run.label_on(env_id))
-        keep_rows(out / "episodes.csv", lambda row: tuple(row[i] for i in (0, 1, 3)) != key)  # evaluating again replaces
+        key = (info["run_id"], env_id, run.label_on(env_id), scene)
+        keep_rows(out / "episodes.csv", lambda row: tuple(row[i] for i in (0, 1, 3, 6)) != key)  # evaluating again replaces
         writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
         try:
             video_dir = Path(video) if video else None
-            writer.write(evaluate_cell(run, policy, env_id, config, episodes, run_id=info["run_id"], video_dir=video_dir))
+            writer.write(evaluate_cell(run, policy, env_id, task, episodes, run_id=info["run_id"], video_dir=video_dir, scene=scene))
         finally:
             writer.close()
         return write_summary(out)
@@ -565,7 +625,7 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     and the resolved DQN and Q-learning hyperparameters of each variant."""
     envs = {}
     for env_id in dict.fromkeys([*spec.envs, *spec.eval_envs]):
-        resolved = resolved_env_config(env_id, env_config(env_id, spec.scenario, 0.0))
+        resolved = resolved_env_config(env_id, env_config(env_id, spec.training_overrides(), 0.0))
         envs[env_id] = {k: v for k, v in resolved.items() if k in SCHEMA}
     steps = max(1, spec.train_steps)
     agents = {}

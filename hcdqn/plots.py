@@ -195,9 +195,10 @@ def plot_risk(plots: Path) -> Path:
 def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
     """Four panels against the SVO angle, 95% intervals clipped at each metric's range (no
     negative times or distances), the legend below the panels, off the data."""
-    groups = summary.groupby(["env_id", "agent"])
     if summary["svo_deg"].nunique() < 2:
         return None
+    scenes = "scenario" in summary and summary["scenario"].nunique() > 1
+    groups = summary.groupby(["env_id", "scenario", "agent"] if scenes else ["env_id", "agent"])
     panels = [
         ("ego_travel_time_s_mean", "ego travel time [s]"),
         ("ped_wait_s_mean", "pedestrian waiting [s]"),
@@ -205,7 +206,9 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
         ("collision_rate", "collision rate (Wilson 95%)"),
     ]
     fig, axes = plt.subplots(1, 4, figsize=(14, 3.8))
-    for (env_id, agent), rows in groups:
+    for keys, rows in groups:
+        env_id, agent = keys[0], keys[-1]
+        where = f"{env_id}/{keys[1]}" if scenes else env_id
         rows = rows.sort_values("svo_deg")
         for ax, (column, label) in zip(axes, panels):
             mean = rows[column]
@@ -215,7 +218,7 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
                 above = rows[column.replace("_mean", "_ci95")].fillna(0)
                 below = np.minimum(above, mean)  # these metrics are >= 0
             yerr = [np.clip(below, 0, None), np.clip(above, 0, None)]  # a summary read back may round a bound past its rate
-            ax.errorbar(rows["svo_deg"], mean, yerr=yerr, marker="o", capsize=3, label=f"{agent} @ {env_id}")
+            ax.errorbar(rows["svo_deg"], mean, yerr=yerr, marker="o", capsize=3, label=f"{agent} @ {where}")
             ax.set(xlabel="SVO angle phi [deg]", ylabel=label)
             ax.set_ylim(bottom=0)
     handles, labels = axes[0].get_legend_handles_labels()
@@ -225,6 +228,37 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
     fig.savefig(plots / "svo_sweep.png", dpi=110)
     plt.close(fig)
     return plots / "svo_sweep.png"
+
+
+def plot_scenes(plots: Path, summary: pd.DataFrame) -> Path | None:
+    """Collision rate (Wilson 95%) and success per scene, a row of panels per env, a bar per
+    agent and angle: where a policy trained on one scene stands on the others."""
+    if "scenario" not in summary or summary["scenario"].nunique() < 2:
+        return None
+    envs = list(dict.fromkeys(summary["env_id"]))
+    fig, axes = plt.subplots(len(envs), 2, figsize=(14, 3.6 * len(envs)), squeeze=False)
+    for row, env_id in zip(axes, envs):
+        rows = summary[summary["env_id"] == env_id]
+        scenes = list(dict.fromkeys(rows["scenario"]))
+        policies = list(dict.fromkeys(zip(rows["agent"], rows["svo_deg"])))
+        width = 0.8 / len(policies)
+        for i, (agent, svo) in enumerate(policies):
+            mine = rows[(rows["agent"] == agent) & (rows["svo_deg"] == svo)].set_index("scenario").reindex(scenes)
+            x = np.arange(len(scenes)) + (i - (len(policies) - 1) / 2) * width
+            rate = mine["collision_rate"]
+            yerr = [np.clip(rate - mine["collision_wilson_low"], 0, None), np.clip(mine["collision_wilson_high"] - rate, 0, None)]
+            row[0].bar(x, rate, width, yerr=yerr, capsize=2, label=f"{agent} @ {svo:g} deg")
+            row[1].bar(x, mine["success_mean"], width)
+        for ax, label in zip(row, ("collision rate (Wilson 95%)", "success rate")):
+            ax.set_xticks(np.arange(len(scenes)), scenes, rotation=30, ha="right", fontsize=8)
+            ax.set(ylabel=label, title=env_id)
+            ax.set_ylim(bottom=0)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06 + 0.03 * ((len(labels) - 1) // 4), 1, 1))
+    fig.savefig(plots / "scenes.png", dpi=110)
+    plt.close(fig)
+    return plots / "scenes.png"
 
 
 def plot_results(out: Path) -> list[Path]:
@@ -238,8 +272,7 @@ def plot_results(out: Path) -> list[Path]:
         paths += plot_training(out, plots, training)
     summary = _read(out / "summary.csv")
     if summary is not None and len(summary):
-        sweep = plot_sweep(plots, summary)
-        paths += [sweep] if sweep else []
+        paths += [p for p in (plot_sweep(plots, summary), plot_scenes(plots, summary)) if p]
     if (out / "cells").is_dir():
         paths += plot_q_values(out, plots) + plot_positions(out, plots) + plot_visits(out, plots)
     return paths

@@ -8,6 +8,11 @@ the key and what is allowed.
 Every key of every configuration (scenario, hyperparameters, experiment specs) is a
 ``Field``: its default, kind and bounds, checked by ``Field.parse``. A ``Settings``
 dataclass declares its fields with ``setting`` and is checked on construction.
+
+A scene key in ``VARYING_KEYS`` may instead hold a distribution, drawn at each reset
+(``hcdqn.scene_distribution``): ``{ uniform = [low, high] }`` (numbers) or
+``{ choice = [a, b, ...] }`` (any value the key allows). The top-level ``scenes`` key
+makes a mixture of named scenes: ``scenes = { crowd = 1, runners = 2 }``.
 """
 
 from __future__ import annotations
@@ -31,6 +36,13 @@ ACTION_PRESETS = {
     "paper": [-6.0, 2.0],  # the seed paper's two actions: brake and accelerate
 }
 PEDESTRIAN_TYPES = ("cautious", "average", "distracted")
+# the keys that may change from one episode to the next (the others define the spaces, the
+# timing, the reward or what the rules assume); "section.*" is every key of a section
+VARYING_KEYS = (
+    "duration_s", "crosswalk.*", "ego.start_m", "ego.initial_speed_mps", "pedestrians.*", "traffic.*",
+    "sumo.net", "sumo.route", "sumo.background_vehicles",
+)  # fmt: skip
+DISTRIBUTIONS = ("uniform", "choice")
 
 
 SVO_ALLOWED = f"degrees in [-90, 90] or one of {', '.join(SVO_PRESETS)}"
@@ -41,6 +53,7 @@ KIND_TEXT = {
     "range": "a [low, high] pair of numbers", "ints": "a non-empty list of integers", "strs": "a list of strings",
     "table": "a table", "tables": "a list of tables", "svo": SVO_ALLOWED,
     "svos": "a list of angles (degrees or preset names)", "actions": ACTIONS_ALLOWED, "mix": MIX_ALLOWED,
+    "scenes": "a table of scene names (files in scenarios/) to non-negative weights with a positive sum",
 }  # fmt: skip
 
 
@@ -142,6 +155,44 @@ def _parse_mix(spec: Field, name: str, value: Any) -> dict:
     return {k: float(v) for k, v in value.items()}
 
 
+def _parse_scenes(spec: Field, name: str, value: Any) -> dict:
+    if not isinstance(value, dict) or not all(_is_number(v) and v >= 0 for v in value.values()):
+        raise _fail(spec, name, value)
+    if value and sum(value.values()) <= 0:
+        raise _fail(spec, name, value)
+    for scene in value:
+        scenario_path(scene)  # a one-line error naming the scenes there are
+    return {str(k): float(v) for k, v in value.items()}
+
+
+def may_vary(name: str) -> bool:
+    """Whether the dotted key `name` may hold a per-episode distribution."""
+    return name in VARYING_KEYS or f"{name.split('.')[0]}.*" in VARYING_KEYS
+
+
+def is_distribution(value: Any) -> bool:
+    return isinstance(value, dict) and len(value) == 1 and next(iter(value)) in DISTRIBUTIONS
+
+
+def parse_distribution(spec: Field, name: str, value: dict) -> dict:
+    """``{uniform = [low, high]}`` (a number key) or ``{choice = [...]}``, each value checked by `spec`."""
+    if not may_vary(name):
+        allowed = ", ".join(VARYING_KEYS)
+        raise ConfigError(f"{name} = {value!r} is invalid: this key cannot vary per episode; allowed to vary: {allowed}")
+    (kind, values), = value.items()
+    if kind == "uniform":
+        if spec.kind not in ("int", "float") or not isinstance(values, list) or len(values) != 2:
+            what = "a [low, high] pair" if spec.kind in ("int", "float") else "choice (this key is not a number)"
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: {what}, or {spec.allowed()}")
+        low, high = (spec.parse(name, v) for v in values)
+        if low > high:
+            raise ConfigError(f"{name} = {value!r} is invalid; allowed: low <= high")
+        return {"uniform": [low, high]}
+    if not isinstance(values, list) or not values:
+        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {{choice = [...]}} with at least one value")
+    return {"choice": [spec.parse(name, v) for v in values]}
+
+
 def _list_of(check):
     def parse(spec: Field, name: str, value: Any) -> list:
         if not isinstance(value, list) or not all(check(x) for x in value):
@@ -171,6 +222,7 @@ _PARSERS = {
     "table": _of_type(dict),
     "tables": _list_of(lambda x: isinstance(x, dict)),
     "svos": _parse_svos,
+    "scenes": _parse_scenes,
 }
 
 
@@ -213,6 +265,7 @@ class Settings:
 
 
 SCHEMA: dict[str, Any] = {
+    "scenes": Field({}, "scenes", help="a mixture: each episode draws one of these scenes (by weight) and applies its keys"),
     "simulation_frequency": Field(15, "int", 1, 1000, help="simulation steps per second [Hz]"),
     "policy_frequency": Field(5, "int", 1, 100, help="agent decisions per second [Hz]"),
     "duration_s": Field(40.0, "float", 1.0, 3600.0, help="time limit; the episode is truncated after it [s]"),
@@ -311,8 +364,38 @@ def resolve_config(user: dict | None = None, *, base: dict | None = None, extra_
     for key, value in (extra_keys or {}).items():
         config.setdefault(key, value)
     _merge(config, user or {}, SCHEMA, "", extra_keys or {})
-    _check_consistency(config)
+    for end in (0, -1):  # a varying key at either end of its distribution
+        check_consistency(at_end(config, end))
     return config
+
+
+def at_end(config: dict, end: int) -> dict:
+    """`config` with every distribution at its low (or first) value, `end` = 0, or its high
+    (or last) value, `end` = -1; `config` itself if nothing varies."""
+    if not any(is_distribution(v) for v in _leaves(config)):
+        return config
+    return _map_distributions(config, lambda d: next(iter(d.values()))[end])
+
+
+def _leaves(config: dict):
+    for value in config.values():
+        if isinstance(value, dict) and not is_distribution(value):
+            yield from _leaves(value)
+        else:
+            yield value
+
+
+def _map_distributions(config: dict, pick, schema: dict = SCHEMA) -> dict:
+    """A copy of `config` with each distribution replaced by ``pick(distribution)``, in SCHEMA order."""
+    out = {}
+    for key, value in config.items():
+        if is_distribution(value) and not isinstance(schema.get(key), dict):
+            out[key] = copy.deepcopy(pick(value))
+        elif isinstance(value, dict) and isinstance(schema.get(key), dict):
+            out[key] = _map_distributions(value, pick, schema[key])
+        else:
+            out[key] = value
+    return out
 
 
 def _merge(config: dict, user: dict, schema: dict, prefix: str, extra: dict) -> None:
@@ -329,6 +412,8 @@ def _merge(config: dict, user: dict, schema: dict, prefix: str, extra: dict) -> 
         spec = schema[key]
         if isinstance(spec, dict):
             _merge(config[key], value, spec, name + ".", extra)
+        elif is_distribution(value) and spec.kind != "scenes":
+            config[key] = parse_distribution(spec, name, value)
         else:
             config[key] = spec.parse(name, value)
 
@@ -374,7 +459,8 @@ def parse_actions(value: Any, name: str = "action.accelerations_mps2") -> list[f
     return [float(a) for a in value]
 
 
-def _check_consistency(config: dict) -> None:
+def check_consistency(config: dict) -> None:
+    """The rules between keys of one concrete (drawn) config."""
     road, crosswalk, ego = config["road"], config["crosswalk"], config["ego"]
     if config["simulation_frequency"] % config["policy_frequency"]:
         raise ConfigError(

@@ -1,5 +1,9 @@
 """Regenerate the committed .net.xml files from their plain-XML sources.
 
+``crosswalk`` and ``intersection`` have hand-written sources. ``crosswalk_<p>m`` are written
+here: the 200 m road of ``crosswalk`` with its zebra at p m and, for jaywalkers, an unmarked
+crossing (node J1, J2) 20 m either side of it (``hcdqn.backends.sumo_env.JAYWALK_OFFSET_M``).
+
 netconvert ships only with eclipse-sumo:  pip install 'hcdqn[sumo]'  then  python sumo_nets/build.py
 """
 
@@ -16,6 +20,11 @@ NETS = {
     "crosswalk": [],
     "intersection": ["--crossings.guess", "false"],
 }
+POSITIONS_M = (60.0, 120.0, 160.0)  # the zebra of each crosswalk_<p>m network
+JAYWALK_OFFSET_M = 20.0
+ROAD_M = 200.0
+for _p in POSITIONS_M:
+    NETS[f"crosswalk_{_p:g}m"] = []
 COMMON = ["--offset.disable-normalization", "true", "--walkingareas", "true", "--no-turnarounds", "true"]
 
 
@@ -31,9 +40,29 @@ def netconvert() -> str:
         sys.exit("netconvert not found; install it with: pip install 'hcdqn[sumo]'")
 
 
+def write_positional_sources(position: float) -> None:
+    """The plain-XML sources of ``crosswalk_<position>m``: nodes W, J1, C, J2, E along x."""
+    folder = HERE / f"crosswalk_{position:g}m"
+    folder.mkdir(exist_ok=True)
+    nodes = [("W", 0.0), ("J1", position - JAYWALK_OFFSET_M), ("C", position), ("J2", position + JAYWALK_OFFSET_M), ("E", ROAD_M)]
+    head = '<?xml version="1.0" encoding="UTF-8"?>\n<!-- written by sumo_nets/build.py -->\n'
+    rows = [f'    <node id="{n}" x="{x:.1f}" y="0.0" type="{"dead_end" if n in "WE" else "priority"}"/>' for n, x in nodes]
+    (folder / f"{folder.name}.nod.xml").write_text(head + "<nodes>\n" + "\n".join(rows) + "\n</nodes>\n", encoding="utf-8")
+    lane = 'priority="2" numLanes="1" speed="13.89" width="3.5" sidewalkWidth="1.2"'
+    rows = []
+    for (a, _), (b, _) in zip(nodes, nodes[1:]):
+        rows += [f'    <edge id="{a}{b}" from="{a}" to="{b}" {lane}/>', f'    <edge id="{b}{a}" from="{b}" to="{a}" {lane}/>']
+    (folder / f"{folder.name}.edg.xml").write_text(head + "<edges>\n" + "\n".join(rows) + "\n</edges>\n", encoding="utf-8")
+    upstream = {"J1": "WJ1 J1W", "C": "J1C CJ1", "J2": "CJ2 J2C"}
+    rows = [f'    <crossing node="{n}" edges="{e}" priority="true" width="{4.0 if n == "C" else 3.0}"/>' for n, e in upstream.items()]
+    (folder / f"{folder.name}.con.xml").write_text(head + "<connections>\n" + "\n".join(rows) + "\n</connections>\n", encoding="utf-8")
+
+
 def build(name: str) -> Path:
     """Run netconvert in the network's folder, with relative file names, and replace its header
     comment (date and absolute paths) by a fixed one: the output is the same on every checkout."""
+    if name.startswith("crosswalk_"):
+        write_positional_sources(float(name[len("crosswalk_") : -1]))
     folder = HERE / name
     out = folder / f"{name}.net.xml"
     sources = [f"{name}.nod.xml", f"{name}.edg.xml", f"{name}.con.xml"]

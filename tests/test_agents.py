@@ -258,7 +258,10 @@ def test_yield_rule():
     accel = CONFIG["action"]["accelerations_mps2"]
     on_crosswalk = ped(lon=20.0, lat=0.0, state=CROSSING)
     assert accel[rule.act(obs_of(on_crosswalk, s=100.0))] < 0  # 18 m to the near edge at 10 m/s: brake
-    assert accel[rule.act(obs_of(on_crosswalk, s=40.0))] >= 0  # far away: no need to brake yet
+    assert accel[rule.act(obs_of(ped(lon=80.0, lat=0.0, state=CROSSING), s=40.0))] >= 0  # far away: no need to brake yet
+    jaywalking = ped(lon=20.0, lat=0.0, state=CROSSING)
+    assert accel[rule.act(obs_of(jaywalking, s=40.0))] < 0  # crossing the road 20 m ahead, away from the crosswalk
+    assert accel[rule.act(obs_of(ped(lon=20.0, lat=-2.35, v_lat=0.0, state=WAITING), s=40.0))] >= 0  # at a curb away from it
     waiting = ped(lon=20.0, lat=-2.35, v_lat=0.0, state=WAITING)
     assert accel[rule.act(obs_of(waiting, s=100.0))] < 0  # about to step on
     along = ped(lon=20.0, lat=-2.35, v_lon=1.3, v_lat=0.0, heading=0.0, state=DONE)

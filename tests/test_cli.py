@@ -9,7 +9,7 @@ from hcdqn.cli import main
 from hcdqn.metrics import METRIC_NAMES
 from hcdqn.results import summary_columns
 
-EPISODE_COLUMNS = ["run_id", "env_id", "backend", "agent", "svo_deg", "seed", "episode", *METRIC_NAMES]
+EPISODE_COLUMNS = ["run_id", "env_id", "backend", "agent", "svo_deg", "seed", "scenario", "episode", *METRIC_NAMES]
 
 
 @pytest.fixture(scope="module")

@@ -121,11 +121,11 @@ def test_intersection_routes_and_crossings(make):
 def test_config_errors(make):
     with pytest.raises(ConfigError, match="sumo.net = 'nowhere'"):
         gym.make("sumo-crosswalk-v0", config={"sumo": {"net": "nowhere"}})
-    with pytest.raises(ConfigError, match="pedestrians.jaywalker_fraction = 0.5 is invalid for SUMO"):
+    with pytest.raises(ConfigError, match=r"pedestrians.jaywalk_offset_m = \[8.0, 25.0\] is invalid for SUMO; allowed: \[20, 20\]"):
         gym.make("sumo-crosswalk-v0", config={"pedestrians": {"jaywalker_fraction": 0.5}})
     with pytest.raises(ConfigError, match="sumo.step_length_s = 0.03 is invalid"):
         gym.make("sumo-crosswalk-v0", config={"sumo": {"step_length_s": 0.03}})
-    with pytest.raises(ConfigError, match="crosswalk.position_m = 100 is invalid for sumo-crosswalk-v0; allowed: 120"):
+    with pytest.raises(ConfigError, match="crosswalk.position_m = 100 is invalid for sumo-crosswalk-v0; allowed: one of 60, 120, 160"):
         gym.make("sumo-crosswalk-v0", config={"crosswalk": {"position_m": 100.0}})
     with pytest.raises(ConfigError, match="sumo.route = 'left' is invalid for crosswalk"):
         gym.make("sumo-crosswalk-v0", config={"sumo": {"route": "left"}})

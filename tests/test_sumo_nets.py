@@ -14,7 +14,7 @@ def _netconvert_available() -> bool:
 
 
 @pytest.mark.skipif(not _netconvert_available(), reason="netconvert needs the sumo extra: pip install 'hcdqn[sumo]'")
-@pytest.mark.parametrize("name", ["crosswalk", "intersection"])
+@pytest.mark.parametrize("name", ["crosswalk", "intersection", "crosswalk_60m", "crosswalk_120m", "crosswalk_160m"])
 def test_committed_networks_match_their_sources(name, tmp_path):
     folder = tmp_path / name
     shutil.copytree(NETS / name, folder)

@@ -9,7 +9,8 @@ ttc       brakes hardest when the time to collision with a pedestrian in or near
           the car's corridor ahead drops below ``ttc_threshold_s``; else drives
           toward the target speed
 yield     stops before the crosswalk whenever a pedestrian is on it or waiting at
-          its curb facing the road: it holds its speed until the deceleration needed
+          its curb facing the road, and before a pedestrian crossing the road ahead
+          away from it (a jaywalker): it holds its speed until the deceleration needed
           reaches ``start_braking_mps2``, then brakes with the gentlest action that
           suffices (the hardest one if none does); then proceeds
 """
@@ -89,20 +90,29 @@ class YieldPolicy(RulePolicy):
         self.stop_margin_m = stop_margin_m
         self.reaction_s = reaction_s  # the rule's own delay: one policy period at 5 Hz
         self.start_braking_mps2 = start_braking_mps2  # brakes once the deceleration needed reaches this
-        self.curb_m = 1.5 * config["road"]["lane_width_m"] + 1.5  # farthest waiting spot from the path centre
+        lane = config["road"]["lane_width_m"]
+        self.curb_m = 1.5 * lane + 1.5  # farthest waiting spot from the path centre
+        self.road_lat = (-lane / 2, 1.5 * lane)  # the carriageway, ego lane and oncoming lane, from the path centre
 
-    def must_yield(self, pedestrians: list[ObservedPedestrian], near_edge: float, speed: float) -> float | None:
+    def must_yield(self, pedestrians: list[ObservedPedestrian], near_edge: float | None, speed: float) -> float | None:
         """Distance to stop within, or None if no pedestrian needs the car to yield.
 
-        A pedestrian crossing in front always does; one waiting at the curb only while
-        the car can still stop before the crosswalk (it will not step out in front of
-        a car that cannot)."""
+        A pedestrian crossing in front always does (on the crosswalk, or on the road away
+        from it); one waiting at the crosswalk's curb only while the car can still stop
+        before the crosswalk (it will not step out in front of a car that cannot).
+        `near_edge` is None when no crosswalk is in view."""
         max_brake = -self.accels.min()
         stop_at = None
         for p in pedestrians:
             if p.lon <= 0:
                 continue  # already beside or behind the bumper
             moving_away = abs(p.lat) > self.half_corridor and p.lat * p.v_lat > 0.05
+            on_road = self.road_lat[0] <= p.lat <= self.road_lat[1] and abs(p.sin_heading) > 0.7
+            if on_road and not p.in_crosswalk and not moving_away:  # jaywalking: stop before it
+                stop_at = p.lon - self.stop_margin_m if stop_at is None else min(stop_at, p.lon - self.stop_margin_m)
+                continue
+            if near_edge is None:
+                continue
             crossing = p.in_crosswalk and not moving_away
             waiting = (
                 abs(p.lat) <= self.curb_m
@@ -122,7 +132,7 @@ class YieldPolicy(RulePolicy):
     def decide(self, obs: np.ndarray) -> int:
         scene = self.layout.decode(obs)
         speed = scene.ego_speed
-        stop_at = self.must_yield(scene.pedestrians, scene.crosswalk_near, speed) if scene.crosswalk_in_view else None
+        stop_at = self.must_yield(scene.pedestrians, scene.crosswalk_near if scene.crosswalk_in_view else None, speed)
         if stop_at is None:
             return self.cruise(speed)
         if stop_at <= 0.0:

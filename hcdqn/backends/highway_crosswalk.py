@@ -11,6 +11,9 @@ Configure it like any highway-env env::
 
     gym.make("crosswalk-v0", config={"pedestrians": {"count": [2, 2]}, "svo": {"angle_deg": 0}})
     gym.make("crosswalk-v0", scenario="scenarios/crosswalk.toml")
+
+A config that varies per episode (``hcdqn.scene_distribution``) is drawn at each reset;
+``scene`` is the episode's concrete config, ``config`` the env's.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ from highway_env.vehicle.objects import Obstacle, RoadObject
 from hcdqn.errors import ConfigError
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.pedestrian_model import Approach, Pedestrian, PedestrianSpec, SceneOptions, draw_pedestrians
-from hcdqn.scenario import SCHEMA, default_config, load_scenario, resolve_config, speed_limit_mps
+from hcdqn.scenario import SCHEMA, at_end, default_config, load_scenario, resolve_config, speed_limit_mps
+from hcdqn.scene_distribution import SceneDistribution
 from hcdqn.task import CrossingTask, Outcome
 
 CURB_OFFSET_M = 0.6  # where pedestrians wait, beyond the curb
@@ -256,8 +260,8 @@ class CrosswalkViewer(EnvViewer):
 
 
 def draw_crosswalk(env: CrosswalkEnv, surface) -> None:
-    w, length = env.config["road"]["lane_width_m"], env.config["road"]["length_m"]
-    centre, width = env.config["crosswalk"]["position_m"], env.config["crosswalk"]["width_m"]
+    w, length = env.scene["road"]["lane_width_m"], env.scene["road"]["length_m"]
+    centre, width = env.scene["crosswalk"]["position_m"], env.scene["crosswalk"]["width_m"]
     for y0 in (w / 2, -1.5 * w - SIDEWALK_M):
         x, y = surface.pos2pix(0.0, y0)
         pygame.draw.rect(surface, SIDEWALK_COLOR, (x, y, surface.pix(length), surface.pix(SIDEWALK_M)))
@@ -287,6 +291,7 @@ class CrosswalkEnv(AbstractEnv):
         if scenario is not None:  # the scenario file first, then `config` over it
             config = load_scenario(scenario, config, extra_keys=self.highway_keys())
         self._scene_options = SceneOptions()
+        self.scene_name, self.scene = "", {}  # the episode's scene and its concrete config
         self.task: CrossingTask | None = None
         self.last_snapshot: Snapshot | None = None
         self._outcome: Outcome | None = None  # of the last step; None after a reset
@@ -314,19 +319,22 @@ class CrosswalkEnv(AbstractEnv):
 
     @staticmethod
     def _checked(config: dict) -> dict:
-        if config["sumo"] != SUMO_DEFAULTS:
-            key = next(k for k in SUMO_DEFAULTS if config["sumo"][k] != SUMO_DEFAULTS[k])
-            raise ConfigError(
-                f"sumo.{key} = {config['sumo'][key]!r} is invalid for crosswalk-v0; allowed: {SUMO_DEFAULTS[key]!r} "
-                "(sumo keys apply to SUMO envs only)"
-            )
+        for scene in SceneDistribution(config).concrete():
+            if scene["sumo"] != SUMO_DEFAULTS:
+                key = next(k for k in SUMO_DEFAULTS if scene["sumo"][k] != SUMO_DEFAULTS[k])
+                raise ConfigError(
+                    f"sumo.{key} = {scene['sumo'][key]!r} is invalid for crosswalk-v0; allowed: {SUMO_DEFAULTS[key]!r} "
+                    "(sumo keys apply to SUMO envs only)"
+                )
         return config
 
     def configure(self, config: dict | None) -> None:
         self.config = self._checked(resolve_config(config, base=self.config, extra_keys=self.highway_keys()))
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"
-        self.task = CrossingTask(self.config)
+        self.scenes = SceneDistribution(self.config)
+        self.scene = at_end(self.scenes.variants[0], 0)  # until the first reset draws one
+        self.task = CrossingTask(self.scene)
 
     def define_spaces(self) -> None:
         self.observation_type = SnapshotObservation(self)
@@ -336,8 +344,9 @@ class CrosswalkEnv(AbstractEnv):
 
     # -- scene ---------------------------------------------------------------
     def _reset(self) -> None:
-        self.task = CrossingTask(self.config)
-        cfg = self.config
+        self.scene_name, self.scene = self.scenes.draw(self.np_random)
+        self.task = CrossingTask(self.scene)
+        cfg = self.scene
         w, length = cfg["road"]["lane_width_m"], cfg["road"]["length_m"]
         v_max = speed_limit_mps(cfg)
         net = RoadNetwork()
@@ -395,13 +404,13 @@ class CrosswalkEnv(AbstractEnv):
             )
             for p in self.road.pedestrians
         ]
-        centre, width = self.config["crosswalk"]["position_m"], self.config["crosswalk"]["width_m"]
+        centre, width = self.scene["crosswalk"]["position_m"], self.scene["crosswalk"]["width_m"]
         return Snapshot(
             time_s=round(self.road.time, 9),
             ego=EgoState(front, float(ego.speed), ego.accel, float(ego.heading), ego.LENGTH, ego.WIDTH),
             pedestrians=pedestrians,
             crosswalks=[(centre - width / 2, centre + width / 2)],
-            route_length=self.config["road"]["length_m"],
+            route_length=self.scene["road"]["length_m"],
             collision=any(ego in p.hit_by for p in self.road.pedestrians),
             bystander_collisions=self.road.bystander_collisions,
         )
@@ -430,7 +439,7 @@ class CrosswalkEnv(AbstractEnv):
         if isinstance(options, dict) and "config" in options:
             self.configure(options["config"])  # highway-env's reset option, checked before the scene options
             options = {k: v for k, v in options.items() if k != "config"}
-        self._scene_options = SceneOptions.parse(options, self.config)
+        self._scene_options = SceneOptions.parse(options, self.scene)
         return super().reset(seed=seed)
 
     def step(self, action):

@@ -20,7 +20,17 @@ a walking stage over the crossing. Mapping onto SUMO:
                              step after it steps off (SUMO starts the walk in its own step)
 * the native driver's ``jmCrossingGap`` (1 m) is how close a pedestrian may be before
   SUMO's own driver (``driver = "native"``) drives over the crossing.
-Jaywalkers are not supported (SUMO pedestrians cross on crossings only).
+* jaywalkers              -> SUMO pedestrians walk on crossings only, so a network for jaywalkers
+                             has unmarked crossings at nodes named ``J...``, ``JAYWALK_OFFSET_M``
+                             either side of the zebra; a jaywalker takes the one nearest its line.
+                             They are not crosswalks in the snapshot (as on ``crosswalk-v0``), but
+                             SUMO's own driver yields on them as on any crossing.
+
+``sumo-crosswalk-v0`` picks its network by the scene: ``sumo_nets/crosswalk`` for the zebra at
+120 m without jaywalkers, else ``sumo_nets/crosswalk_<position>m`` (zebra and jaywalking
+crossings, built by ``sumo_nets/build.py``). A scene may vary per episode
+(``hcdqn.scene_distribution``), its network and route included: each reset loads the
+episode's network.
 
 libsumo runs one simulation per process: a second env in the same process raises
 ``RuntimeError``; use subprocess workers (gymnasium ``AsyncVectorEnv``).
@@ -44,7 +54,8 @@ from hcdqn.errors import ConfigError, require_extra
 from hcdqn.interface import DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.path import RoutePath
 from hcdqn.pedestrian_model import Approach, Pedestrian, SceneOptions, draw_pedestrians
-from hcdqn.scenario import load_scenario, resolve_config, speed_limit_mps
+from hcdqn.scenario import at_end, is_distribution, load_scenario, resolve_config, scenario_overrides, speed_limit_mps
+from hcdqn.scene_distribution import SceneDistribution
 from hcdqn.task import CrossingTask
 
 NET_DIR = Path(__file__).resolve().parent.parent.parent / "sumo_nets"
@@ -58,6 +69,7 @@ BACKGROUND_ROUTES = {
 }
 EGO_ID, EGO_TYPE, EGO_ROUTE = "ego", "hcdqn_ego", "hcdqn_ego_route"
 HESITATION_SPEED = 0.05
+JAYWALK_OFFSET_M = 20.0  # the unmarked crossings of sumo_nets/crosswalk_<p>m, from the zebra's centre
 ARRIVAL_OFFSET_M = 15.0  # pedestrians walk on this far along the far sidewalk
 
 _active_env: weakref.ref | None = None  # the env whose simulation libsumo runs (one per process)
@@ -65,8 +77,9 @@ NETWORK_KEYS = {
     "simulation_frequency": "SUMO steps at sumo.step_length_s",
     "road.length_m": "the route's length comes from sumo.net",
     "road.lane_width_m": "lane widths come from sumo.net",
-    "traffic.oncoming_vehicles": "use sumo.background_vehicles",
 }
+# keys that select or must match a network: a distribution over them may only be a choice
+NETWORK_CHOICE_KEYS = (("crosswalk", "position_m"), ("crosswalk", "width_m"), ("sumo", "net"), ("sumo", "route"))
 
 
 def network_file(net: str) -> Path:
@@ -94,8 +107,17 @@ class RouteCrossing:
 
     @property
     def node(self) -> str:
-        return self.edge[1 : self.edge.rindex("_c")]
+        return crossing_node(self.edge)
 
+    @property
+    def jaywalk(self) -> bool:
+        """An unmarked crossing, for jaywalkers (its node is named J...)."""
+        return self.node.startswith("J")
+
+
+def crossing_node(edge: str) -> str:
+    """The node of crossing edge ``:<node>_c<i>``."""
+    return edge[1 : edge.rindex("_c")]
 
 @dataclass(slots=True)
 class SumoPedestrian:
@@ -123,14 +145,30 @@ class NetworkFile:
         if not any(e.find("lane") is not None for e in edges):
             raise ConfigError(f"sumo.net = {name!r}: {path} has no road network (no <edge> with lanes); allowed: a .net.xml written by netconvert")
         self.edges = {e.get("id") for e in edges}
+        self.ends = {e.get("id"): (e.get("from"), e.get("to")) for e in edges if e.get("from")}
         self.crossed_edges = {e.get("id"): e.get("crossingEdges", "").split() for e in edges if e.get("function") == "crossing"}
         if not self.crossed_edges:
             raise ConfigError(f"sumo.net = {name!r}: {path} has no pedestrian crossing; allowed: a network with crossings")
-        self.crossings = []  # (x of the centre, width) of each crossing lane
+        self.crossings = []  # (x of the centre, width) of each zebra crossing's lane
+        self.jaywalk_points = []  # x of the centre of each unmarked (J...) crossing
         for lane in root.iter("lane"):
             if "_c" in lane.get("id", "") and lane.get("id").startswith(":"):
                 xs = [float(p.split(",")[0]) for p in lane.get("shape").split()]
-                self.crossings.append((sum(xs) / len(xs), float(lane.get("width"))))
+                if crossing_node(lane.get("id").rsplit("_", 1)[0]).startswith("J"):
+                    self.jaywalk_points.append(sum(xs) / len(xs))
+                else:
+                    self.crossings.append((sum(xs) / len(xs), float(lane.get("width"))))
+
+    def chain(self, start: str, end: str) -> list[str]:
+        """The edges of the path from node `start` to node `end` on a road without branches."""
+        edges, node, previous = [], start, None
+        while node != end:
+            step = next((e for e, (a, b) in self.ends.items() if a == node and b != previous), None)
+            if step is None or len(edges) > len(self.ends):
+                return []
+            edges.append(step)
+            previous, node = node, self.ends[step][1]
+        return edges
 
 
 class SumoEnv(gym.Env):
@@ -143,19 +181,19 @@ class SumoEnv(gym.Env):
     def __init__(self, config: dict | None = None, scenario: str | None = None, render_mode: str | None = None) -> None:
         if render_mode is not None:
             raise ConfigError(f"render_mode = {render_mode!r} is invalid for SUMO envs; allowed: None (use sumo.gui = true)")
-        self.config, self.network, self.route_edges = self._resolve(config, scenario)
+        self.config = self._resolve(config, scenario)
+        self.scenes = SceneDistribution(self.config)
         sumo = self.config["sumo"]
-        self.net_file = self.network.path
-        self.net_name = self.net_file.stem.replace(".net", "")
-        self.crossed_edges = self.network.crossed_edges
         self.step_length = sumo["step_length_s"]
         self.substeps = round(1.0 / (self.config["policy_frequency"] * self.step_length))
-        self.task = CrossingTask(self.config)
+        self.scene_name, self.scene = "", at_end(self.scenes.variants[0], 0)  # until the first reset draws one
+        self._use_scene(self.scene)
+        self.task = CrossingTask(self.scene)
         self.observation_space = self.task.observation_space
         self.action_space = self.task.action_space
         self.v_max = speed_limit_mps(self.config)
         self.native = sumo["driver"] == "native"
-        self.start_m, self.ego_length = self.config["ego"]["start_m"], self.config["ego"]["length_m"]
+        self._geometry: dict[tuple, tuple] = {}  # (network, route) -> its path, crossings and length
         if sumo["gui"]:
             self.sim = require_extra("traci", "sumo")
         else:
@@ -163,39 +201,59 @@ class SumoEnv(gym.Env):
 
             self.sim = libsumo
         self._started = False  # SUMO starts at the first reset, so making and closing an env never collides
-        self.path: RoutePath | None = None
         self.last_snapshot: Snapshot | None = None
 
     @classmethod
     def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
         """The env's config for these arguments, checked (the network file included), without starting SUMO."""
-        return cls._resolve(config, scenario)[0]
+        return cls._resolve(config, scenario)
 
     @classmethod
-    def _resolve(cls, config: dict | None, scenario: str | None) -> tuple[dict, NetworkFile, list[str]]:
-        """(config, network, the ego's route edges), every key checked."""
-        base = load_scenario(scenario or cls.default_scenario, {"sumo": {"net": cls.default_net}})
+    def _resolve(cls, config: dict | None, scenario: str | None) -> dict:
+        """The config, every key checked, in every scene it can draw."""
+        default = load_scenario(cls.default_scenario, {"sumo": {"net": cls.default_net}})
+        base = resolve_config(scenario_overrides(scenario), base=default) if scenario else default  # its keys over the default
         resolved = resolve_config(config, base=base)
+        for section, key in NETWORK_CHOICE_KEYS:
+            value = resolved[section][key]
+            if is_distribution(value) and "choice" not in value:
+                raise ConfigError(
+                    f"{section}.{key} = {value!r} is invalid for SUMO envs; allowed: a value or {{choice = [...]}} "
+                    "(each value selects a network)"
+                )
+        scenes = SceneDistribution(resolved)
+        for variant in scenes.variants:
+            for scene in _every_choice(variant):
+                cls._check_config(scene, default, cls.scene_network(scene)[0])
         sumo = resolved["sumo"]
-        network = NetworkFile(network_file(sumo["net"]), sumo["net"])
-        cls._check_config(resolved, base, network)
-        name = network.path.stem.replace(".net", "")
-        if name not in ROUTES and sumo["route"] != "straight":
-            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {network.path}; allowed: straight")
-        routes = ROUTES.get(name, ROUTES["crosswalk"])
-        if sumo["route"] not in routes:
-            raise ConfigError(f"sumo.route = {sumo['route']!r} is invalid for {name}; allowed: {', '.join(routes)}")
-        route_edges = routes[sumo["route"]]
-        missing = [e for e in route_edges if e not in network.edges]
-        if missing:
-            raise ConfigError(f"sumo.net = {sumo['net']!r}: {network.path} has no edge {missing[0]}; allowed: a network with edges {', '.join(route_edges)}")
         if sumo["gui"]:
             if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
                 raise ConfigError("sumo.gui = true is invalid here: no display (DISPLAY is not set); allowed: false")
             require_extra("traci", "sumo")
             if shutil.which("sumo-gui") is None:
                 raise ConfigError("sumo.gui = true needs sumo-gui on PATH; install it with: pip install 'hcdqn[sumo]'")
-        return resolved, network, route_edges
+        return resolved
+
+    @classmethod
+    def network_name(cls, scene: dict) -> str:
+        """The network of a concrete scene: ``sumo.net``."""
+        return scene["sumo"]["net"]
+
+    @classmethod
+    def scene_network(cls, scene: dict) -> tuple[NetworkFile, list[str]]:
+        """(network, the ego's route edges) of a concrete scene, checked."""
+        name, route = cls.network_name(scene), scene["sumo"]["route"]
+        key = (name, route)
+        if key not in _NETWORKS:
+            _NETWORKS[key] = _route_on(NetworkFile(network_file(name), name), name, route)
+        return _NETWORKS[key]
+
+    def _use_scene(self, scene: dict) -> None:
+        self.network, self.route_edges = self.scene_network(scene)
+        self.net_file = self.network.path
+        self.net_name = self.net_file.stem.replace(".net", "")
+        self.crossed_edges = self.network.crossed_edges
+        self.start_m, self.ego_length = scene["ego"]["start_m"], scene["ego"]["length_m"]
 
     @classmethod
     def _check_config(cls, cfg: dict, base: dict, network: NetworkFile) -> None:
@@ -206,10 +264,18 @@ class SumoEnv(gym.Env):
                 f"sumo.step_length_s = {step:g} is invalid; allowed: 1 / (policy_frequency * n) for a whole n >= 1 "
                 f"(e.g. 0.1 at {cfg['policy_frequency']} Hz)"
             )
-        if cfg["pedestrians"]["jaywalker_fraction"] > 0:
-            raise ConfigError(
-                f"pedestrians.jaywalker_fraction = {cfg['pedestrians']['jaywalker_fraction']:g} is invalid for SUMO; allowed: 0"
-            )
+        peds = cfg["pedestrians"]
+        if peds["jaywalker_fraction"] > 0:
+            if not network.jaywalk_points:
+                raise ConfigError(
+                    f"pedestrians.jaywalker_fraction = {peds['jaywalker_fraction']:g} is invalid on {network.path.name}; "
+                    "allowed: 0 (it has no unmarked crossings; sumo-crosswalk-v0 networks from sumo_nets/build.py have)"
+                )
+            if peds["jaywalk_offset_m"] != [JAYWALK_OFFSET_M, JAYWALK_OFFSET_M]:
+                raise ConfigError(
+                    f"pedestrians.jaywalk_offset_m = {peds['jaywalk_offset_m']} is invalid for SUMO; allowed: "
+                    f"[{JAYWALK_OFFSET_M:g}, {JAYWALK_OFFSET_M:g}] (where the network's unmarked crossings lie)"
+                )
         for key in NETWORK_KEYS:  # SUMO takes these from the network, or has no such thing
             section, _, name = key.rpartition(".")
             value = cfg[section][name] if section else cfg[name]
@@ -262,6 +328,15 @@ class SumoEnv(gym.Env):
             self.sim.start(["sumo", *args])
         self._started = True
 
+    def _load_route_geometry(self) -> None:
+        """The path, crossings and length of the episode's network and route, built once for each."""
+        key = (self.net_file, tuple(self.route_edges))
+        if key not in self._geometry:
+            self._build_route_geometry()
+            self._geometry[key] = (self.path, self.route_length, self.crossings)
+        self.path, self.route_length, self.crossings = self._geometry[key]
+        self.zones = [(c.near, c.far) for c in self.crossings if not c.jaywalk]
+
     def _build_route_geometry(self) -> None:
         """The ego's route polyline (lanes and junction-internal lanes) and the crossings on it."""
         lane, sim = self.sim.lane, self.sim
@@ -296,9 +371,8 @@ class SumoEnv(gym.Env):
                 RouteCrossing(edge, s - width / 2, s + width / 2, s, route_side, other_side, (shape[0], shape[-1]))
             )
         self.crossings.sort(key=lambda c: c.near)
-        self.zones = [(c.near, c.far) for c in self.crossings]
-        if not self.crossings:
-            raise ConfigError(f"sumo.net = {self.config['sumo']['net']!r}: no crossing lies on the ego's route {self.route_edges}")
+        if not any(not c.jaywalk for c in self.crossings):
+            raise ConfigError(f"sumo.net = {self.net_name!r}: no crossing lies on the ego's route {self.route_edges}")
 
     def _driving_lane(self, edge: str) -> str:
         lane = self.sim.lane
@@ -310,7 +384,7 @@ class SumoEnv(gym.Env):
         raise ConfigError(f"sumo.net: edge {edge} has no lane for cars")
 
     def _add_ego(self, speed: float) -> None:
-        sim, cfg = self.sim, self.config
+        sim, cfg = self.sim, self.scene
         sim.route.add(EGO_ROUTE, self.route_edges)
         sim.vehicletype.copy("DEFAULT_VEHTYPE", EGO_TYPE)
         sim.vehicletype.setLength(EGO_TYPE, cfg["ego"]["length_m"])
@@ -328,8 +402,13 @@ class SumoEnv(gym.Env):
     def _add_pedestrians(self, specs) -> None:
         sim = self.sim
         self.peds: dict[str, SumoPedestrian] = {}
+        zebras = [c for c in self.crossings if not c.jaywalk]
+        jaywalks = [c for c in self.crossings if c.jaywalk]
         for spec in specs:
-            crossing = self.crossings[int(self._aux_rng.integers(len(self.crossings)))]
+            if spec.jaywalker:
+                crossing = min(jaywalks, key=lambda c: abs(c.centre - spec.crossing_s))
+            else:
+                crossing = zebras[int(self._aux_rng.integers(len(zebras)))]
             start, goal = (crossing.route_side, crossing.other_side) if spec.side > 0 else (crossing.other_side, crossing.route_side)
             start_pos = self._near_node_pos(start, crossing.node, 0.1)
             goal_pos = self._near_node_pos(goal, crossing.node, ARRIVAL_OFFSET_M)
@@ -352,10 +431,12 @@ class SumoEnv(gym.Env):
         ends_at_node = self.sim.edge.getToJunction(edge) == node
         return max(0.1, length - offset) if ends_at_node else min(length - 0.1, offset)
 
-    def _add_background(self, count: int) -> None:
-        routes = BACKGROUND_ROUTES.get(self.net_name, [])
-        for i in range(count if routes else 0):
-            edges = routes[int(self._aux_rng.integers(len(routes)))]
+    def _add_background(self, count: int, oncoming: int) -> None:
+        """`count` cars on the network's background routes, then `oncoming` cars on the opposite lane
+        of the ego's road (``traffic.oncoming_vehicles``), each departing within the first 20 s."""
+        routes = BACKGROUND_ROUTES.get(self.net_name) or [self.network.chain("E", "W")]
+        for i in range(count + oncoming):
+            edges = routes[int(self._aux_rng.integers(len(routes)))] if i < count else routes[0]
             rid = f"bg_route_{i}"
             self.sim.route.add(rid, self.sim.simulation.findRoute(edges[0], edges[-1]).edges)
             depart = self.t0 + float(self._aux_rng.uniform(0, 20))
@@ -365,27 +446,29 @@ class SumoEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: ``pedestrians`` (PedestrianSpecs or dicts) and ``ego_speed`` [m/s], as on ``crosswalk-v0``."""
         super().reset(seed=seed)
-        options = SceneOptions.parse(options, self.config)
-        if options.pedestrians and any(p.jaywalker for p in options.pedestrians):
-            raise ConfigError("options.pedestrians jaywalker = true is invalid for SUMO; allowed: false (crossings only)")
-        # the same draws, in the same order, as crosswalk-v0: pedestrians, then the ego's speed
-        specs = draw_pedestrians(self.np_random, self.config)
+        # the same draws, in the same order, as crosswalk-v0: the scene, pedestrians, the ego's speed
+        self.scene_name, self.scene = self.scenes.draw(self.np_random)
+        self._use_scene(self.scene)
+        self.task = CrossingTask(self.scene)
+        options = SceneOptions.parse(options, self.scene)
+        if options.pedestrians and any(p.jaywalker for p in options.pedestrians) and not self.network.jaywalk_points:
+            raise ConfigError(f"options.pedestrians jaywalker = true is invalid on {self.net_file.name}; allowed: false (no unmarked crossings)")
+        specs = draw_pedestrians(self.np_random, self.scene)
         if options.pedestrians is not None:
             specs = options.pedestrians
-        ego_cfg = self.config["ego"]
+        ego_cfg = self.scene["ego"]
         speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
         if options.ego_speed is not None:
             speed = options.ego_speed
         self._aux_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
         self._start(int(self._aux_rng.integers(0, 2**31 - 1)))
-        if self.path is None:  # the network's geometry is the same after every load
-            self._build_route_geometry()
+        self._load_route_geometry()
         self._add_ego(speed)
         self.sim.simulationStep()  # insert the ego
         self.t0 = self.sim.simulation.getTime()
         self.time, self.sim_steps = 0.0, 0  # since the ego's insertion
         self._add_pedestrians(specs)
-        self._add_background(self.config["sumo"]["background_vehicles"])
+        self._add_background(self.scene["sumo"]["background_vehicles"], self.scene["traffic"]["oncoming_vehicles"])
         self.sim.vehicle.setSpeedMode(EGO_ID, 31 if self.native else 0)
         self.speed, self.accel, self.s = speed, 0.0, ego_cfg["start_m"]
         self.collided = False
@@ -452,7 +535,7 @@ class SumoEnv(gym.Env):
                     continue
                 # the car's gap as it will be when the pedestrian reaches the crossing
                 entry = Approach(gap - self.speed * ped.walk_in_s, self.speed, self.ego_length)
-                if person.consider_crossing(dt, [entry], self.config):
+                if person.consider_crossing(dt, [entry], self.scene):
                     sim_person.removeStage(pid, 0)
                 continue
             if pid not in present:
@@ -487,7 +570,7 @@ class SumoEnv(gym.Env):
             pedestrians.append(
                 PedestrianState(pid, s - self.s, lateral, v_lon, v_lat, _wrap(heading - ego_heading), state, ped.person.wait_time_s)
             )
-        cfg = self.config["ego"]
+        cfg = self.scene["ego"]
         return Snapshot(
             time_s=time_s,
             ego=EgoState(self.s, self.speed, self.accel, ego_heading, cfg["length_m"], cfg["width_m"]),
@@ -519,6 +602,35 @@ class SumoEnv(gym.Env):
             pass
 
 
+_NETWORKS: dict[tuple[str, str], tuple[NetworkFile, list[str]]] = {}  # (sumo.net, sumo.route) -> network, route edges
+
+
+def _route_on(network: NetworkFile, name: str, route: str) -> tuple[NetworkFile, list[str]]:
+    stem = network.path.stem.replace(".net", "")
+    routes = ROUTES.get(stem) or {"straight": network.chain("W", "E")}
+    if route not in routes:
+        raise ConfigError(f"sumo.route = {route!r} is invalid for {stem}; allowed: {', '.join(routes)}")
+    route_edges = routes[route]
+    missing = [e for e in route_edges if e not in network.edges]
+    if missing or not route_edges:
+        raise ConfigError(
+            f"sumo.net = {name!r}: {network.path} has no edge {missing[0] if missing else 'from W to E'}; allowed: a network "
+            f"with edges {', '.join(route_edges) or 'from node W to node E'}"
+        )
+    return network, route_edges
+
+
+def _every_choice(config: dict) -> list[dict]:
+    """`config` at both ends of its distributions and at every choice of a network key."""
+    scenes = [at_end(config, 0), at_end(config, -1)]
+    for section, key in NETWORK_CHOICE_KEYS:
+        value = config[section][key]
+        if is_distribution(value):
+            base = at_end(config, 0)
+            scenes += [{**base, section: {**base[section], key: choice}} for choice in value["choice"]]
+    return scenes
+
+
 def close_running_simulation() -> None:
     """Close the env that holds this process's libsumo simulation, if one does (a warm worker
     calls this between cells)."""
@@ -538,11 +650,28 @@ class SumoCrosswalkEnv(SumoEnv):
 
     default_net = "crosswalk"
     default_scenario = "crosswalk"
+    DEFAULT_POSITION_M = 120.0  # sumo_nets/crosswalk's zebra
+
+    @classmethod
+    def network_name(cls, scene: dict) -> str:
+        """``crosswalk`` for its own zebra without jaywalkers, else ``crosswalk_<position>m``."""
+        net, position = scene["sumo"]["net"], scene["crosswalk"]["position_m"]
+        plain = abs(position - cls.DEFAULT_POSITION_M) <= 0.05 and scene["pedestrians"]["jaywalker_fraction"] == 0
+        if net != "crosswalk" or plain:
+            return net
+        name = f"crosswalk_{position:g}m"
+        if not (NET_DIR / name / f"{name}.net.xml").is_file():
+            positions = sorted(float(p.name[len("crosswalk_") : -1]) for p in NET_DIR.glob("crosswalk_*m") if p.is_dir())
+            raise ConfigError(
+                f"crosswalk.position_m = {position:g} is invalid for sumo-crosswalk-v0; allowed: one of "
+                f"{', '.join(f'{x:g}' for x in positions)} (networks in sumo_nets/; add one in sumo_nets/build.py)"
+            )
+        return name
 
     @classmethod
     def _check_config(cls, cfg: dict, base: dict, network: NetworkFile) -> None:
         super()._check_config(cfg, base, network)
-        if cfg["sumo"]["net"] != "crosswalk":
+        if not network.path.parent.name.startswith("crosswalk") or network.path.parent.parent != NET_DIR:
             return
         (centre, width), = network.crossings
         cw = cfg["crosswalk"]
@@ -550,7 +679,7 @@ class SumoCrosswalkEnv(SumoEnv):
             if abs(cw[key] - net_value) > 0.05:
                 raise ConfigError(
                     f"crosswalk.{key} = {cw[key]:g} is invalid for sumo-crosswalk-v0; allowed: {net_value:g}, the "
-                    "network's (edit sumo_nets/crosswalk/ and run sumo_nets/build.py for another geometry)"
+                    "network's (edit sumo_nets/build.py and run it for another geometry)"
                 )
 
 

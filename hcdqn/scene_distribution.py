@@ -1,0 +1,88 @@
+"""Scenes that change from one episode to the next.
+
+A config varies when a key in ``hcdqn.scenario.VARYING_KEYS`` holds a distribution
+(``{uniform = [low, high]}`` or ``{choice = [...]}``) or when ``scenes`` names a mixture
+of scene files. ``SceneDistribution.draw`` turns it into one concrete config per episode,
+from the env's RNG: first the scene (by weight), then each distribution, in schema order.
+A config that does not vary draws nothing, so fixed scenes keep their episodes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hcdqn.errors import ConfigError
+from hcdqn.scenario import (
+    VARYING_KEYS,
+    _map_distributions,
+    check_consistency,
+    is_distribution,
+    may_vary,
+    resolve_config,
+    scenario_overrides,
+)
+
+
+def _dotted_keys(table: dict, prefix: str = ""):
+    for key, value in table.items():
+        if isinstance(value, dict) and not is_distribution(value) and key not in ("type_mix", "scenes"):
+            yield from _dotted_keys(value, f"{prefix}{key}.")
+        else:
+            yield prefix + key
+
+
+def apply_scene(config: dict, name: str) -> dict:
+    """`config` with scene `name`'s keys over it; a scene may set only keys that may vary."""
+    overrides = scenario_overrides(name)
+    for key in _dotted_keys(overrides):
+        if key == "scenes" or not may_vary(key):
+            raise ConfigError(
+                f"scenes: scene '{name}' sets {key}, which cannot vary per episode; allowed in a mixed scene: "
+                f"{', '.join(VARYING_KEYS)}"
+            )
+    return resolve_config(overrides, base={**config, "scenes": {}})
+
+
+def varies(config: dict) -> bool:
+    return bool(config["scenes"]) or _has_distribution(config)
+
+
+def _has_distribution(table: dict) -> bool:
+    return any(is_distribution(v) or (isinstance(v, dict) and _has_distribution(v)) for v in table.values())
+
+
+def _draw(distribution: dict, rng: np.random.Generator):
+    (kind, values), = distribution.items()
+    if kind == "choice":
+        return values[int(rng.integers(len(values)))] if len(values) > 1 else values[0]
+    low, high = values
+    if isinstance(low, int) and isinstance(high, int):
+        return int(rng.integers(low, high + 1))
+    return float(rng.uniform(low, high))
+
+
+class SceneDistribution:
+    """The scenes of one env config: ``draw`` gives (scene name, concrete config) per episode."""
+
+    def __init__(self, config: dict) -> None:
+        self.config = config
+        self.varies = varies(config)
+        scenes = {name: w for name, w in config["scenes"].items() if w > 0}
+        self.names = list(scenes) or [""]
+        self.variants = [apply_scene(config, name) for name in scenes] or [config]
+        total = sum(scenes.values())
+        self.weights = np.array([w / total for w in scenes.values()]) if scenes else np.ones(1)
+
+    def draw(self, rng: np.random.Generator) -> tuple[str, dict]:
+        if not self.varies:
+            return self.names[0], self.config
+        i = int(rng.choice(len(self.variants), p=self.weights)) if len(self.variants) > 1 else 0
+        episode = _map_distributions(self.variants[i], lambda d: _draw(d, rng))
+        check_consistency(episode)
+        return self.names[i], episode
+
+    def concrete(self) -> list[dict]:
+        """Every scene at both ends of its distributions: what a backend checks up front."""
+        from hcdqn.scenario import at_end
+
+        return [at_end(v, end) for v in self.variants for end in (0, -1)]

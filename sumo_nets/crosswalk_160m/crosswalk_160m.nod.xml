@@ -1,0 +1,9 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- written by sumo_nets/build.py -->
+<nodes>
+    <node id="W" x="0.0" y="0.0" type="dead_end"/>
+    <node id="J1" x="140.0" y="0.0" type="priority"/>
+    <node id="C" x="160.0" y="0.0" type="priority"/>
+    <node id="J2" x="180.0" y="0.0" type="priority"/>
+    <node id="E" x="200.0" y="0.0" type="dead_end"/>
+</nodes>

@@ -127,7 +127,7 @@ class ExperimentSpec(Settings):
     eval_scenarios: list[str] = setting([], "strs", help="scenes every cell is evaluated on (each over the env's default); empty: the training scene")
     dqn: dict = setting({}, "table")
     qlearning: dict = setting({}, "table")
-    variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}}], learning agents only")
+    variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}, train_scenario = ...}], learning agents only")
     validation_episodes: int = setting(30, "int", 0, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
     episode_seeds: str = setting("evaluation", "str", choices=tuple(EPISODE_SEED_BASES),
                                  help="validation: evaluate on seeds 3,000,000 + i, to choose a recipe without the evaluation seeds")  # fmt: skip
@@ -149,15 +149,23 @@ class ExperimentSpec(Settings):
         for key in ("envs", "agents", "svo", "seeds", "eval_envs"):
             _refuse_repeats(key, getattr(self, key))
         for i, cell in enumerate(self.cells):
-            unknown = set(cell) - {"agent", "svo"}
+            unknown = set(cell) - {"agent", "svo", "variant"}
             if unknown:
-                raise ConfigError(f"unknown key 'cells.{sorted(unknown)[0]}'; allowed: agent, svo")
+                raise ConfigError(f"unknown key 'cells.{sorted(unknown)[0]}'; allowed: agent, svo, variant")
             cell["svo"] = parse_svo(cell.get("svo", 0.0), f"cells[{i}].svo")
-        _refuse_repeats("cells", [(c["agent"], c["svo"]) for c in self.cells])
+            names = [v.get("name") for v in self.variants]
+            if "variant" in cell and (cell["variant"] not in names or cell["agent"] not in LEARNING_AGENTS):
+                raise ConfigError(
+                    f"cells[{i}].variant = {cell['variant']!r} is invalid; allowed: one of the variants' names "
+                    f"({', '.join(map(str, names)) or 'none'}), on a learning agent"
+                )
+        _refuse_repeats("cells", [(c["agent"], c["svo"], c.get("variant")) for c in self.cells])
         for variant in self.variants:
-            unknown = set(variant) - {"name", "dqn", "qlearning"}
+            unknown = set(variant) - {"name", "dqn", "qlearning", "train_scenario"}
             if unknown:
-                raise ConfigError(f"unknown key 'variants.{sorted(unknown)[0]}'; allowed: name, dqn, qlearning")
+                raise ConfigError(f"unknown key 'variants.{sorted(unknown)[0]}'; allowed: name, dqn, qlearning, train_scenario")
+            if not isinstance(variant.get("train_scenario", ""), str):
+                raise ConfigError(f"variants.train_scenario = {variant['train_scenario']!r} is invalid; allowed: a scene name or path")
             name = variant.get("name")
             if not isinstance(name, str) or not VARIANT_NAME.fullmatch(name):
                 raise ConfigError(
@@ -188,12 +196,14 @@ class ExperimentSpec(Settings):
             DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
-            resolved_env_config(env_id, env_config(env_id, self.training_overrides(), 0.0))  # every config error, up front
-            for scene in self.eval_scenarios:
-                try:
-                    resolved_env_config(env_id, env_config(env_id, with_scene(self.training_overrides(), scene), 0.0))
-                except ConfigError as exc:
-                    raise ConfigError(f"eval_scenarios: scene '{scene}' on {env_id}: {exc}") from None
+            for variant in ["", *(v["name"] for v in self.variants if v.get("train_scenario"))]:
+                overrides = self.training_overrides(variant)
+                resolved_env_config(env_id, env_config(env_id, overrides, 0.0))  # every config error, up front
+                for scene in self.eval_scenarios:
+                    try:
+                        resolved_env_config(env_id, env_config(env_id, with_scene(overrides, scene), 0.0))
+                    except ConfigError as exc:
+                        raise ConfigError(f"eval_scenarios: scene '{scene}' on {env_id}: {exc}") from None
         for cell in self.expand():
             if cell.agent == "native" and any(BACKENDS[e] != "sumo" for e in (cell.env_id, *cell.eval_envs)):
                 raise ConfigError(f"agent = 'native' is invalid on {cell.env_id}; allowed: SUMO envs only")
@@ -207,45 +217,50 @@ class ExperimentSpec(Settings):
                     )
 
     def expand(self) -> list[Cell]:
-        pairs = [(c["agent"], c["svo"]) for c in self.cells] or [
-            (a, s) for a in self.agents for s in self.svo
+        every = [v["name"] for v in self.variants] or [""]
+        pairs = [(c["agent"], c["svo"], c.get("variant")) for c in self.cells] or [
+            (a, s, None) for a in self.agents for s in self.svo
         ]
         angles: dict[str, tuple[float, ...]] = {}  # an angle-free agent's angles, in the order given
-        for agent, svo in pairs:
+        for agent, svo, _ in pairs:
             if agent in ANGLE_FREE_AGENTS:
                 angles[agent] = (*angles.get(agent, ()), svo)
-        runs = []  # (agent, angle, eval_svo): an angle-free agent once, where it first appears
-        for agent, svo in pairs:
+        runs = []  # (agent, angle, eval_svo, variants): an angle-free agent once, where it first appears
+        for agent, svo, variant in pairs:
+            variants = [variant] if variant else every if agent in LEARNING_AGENTS else [""]
             if agent not in ANGLE_FREE_AGENTS:
-                runs.append((agent, svo, ()))
+                runs.append((agent, svo, (), variants))
             elif svo == angles[agent][0]:
-                runs.append((agent, svo, angles[agent]))
-        variants = [v["name"] for v in self.variants] or [""]
+                runs.append((agent, svo, angles[agent], variants))
         return [
-            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant if agent in LEARNING_AGENTS else "", eval_svo)
+            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant, eval_svo)
             for env_id in self.envs
-            for agent, svo, eval_svo in runs
-            for variant in (variants if agent in LEARNING_AGENTS else [""])
+            for agent, svo, eval_svo, variants in runs
+            for variant in variants
             for seed in self.seeds
         ]
 
     def scenes(self) -> list[str]:
         """The scene files the spec names."""
-        return [s for s in (self.train_scenario, *self.eval_scenarios) if s]
+        trained = [v.get("train_scenario", "") for v in self.variants]
+        return list(dict.fromkeys(s for s in (self.train_scenario, *trained, *self.eval_scenarios) if s))
 
-    def training_overrides(self) -> dict:
-        """The env config of every training env: the train_scenario's keys, then the scenario table's."""
-        return merge_tables(scene_overrides(self.train_scenario), self.scenario) if self.train_scenario else self.scenario
+    def train_scene_of(self, variant: str = "") -> str:
+        """The scene file a cell of `variant` trains on: the variant's train_scenario, else the spec's."""
+        found = next((v for v in self.variants if v["name"] == variant), {})
+        return found.get("train_scenario") or self.train_scenario
 
-    def training_scene(self) -> str:
-        """The scenario column of evaluations on the training scene."""
-        return Path(self.train_scenario).stem if self.train_scenario else DEFAULT_SCENE
+    def training_overrides(self, variant: str = "") -> dict:
+        """The env config a cell of `variant` trains on: its scene's keys, then the scenario table's."""
+        scene = self.train_scene_of(variant)
+        return merge_tables(scene_overrides(scene), self.scenario) if scene else self.scenario
 
-    def evaluation_scenes(self, overrides: dict) -> list[tuple[str, dict]]:
+    def evaluation_scenes(self, overrides: dict, variant: str = "") -> list[tuple[str, dict]]:
         """(scenario column, env config) of each scene the cells are evaluated on, from the
         training config `overrides`: the training scene, or each of eval_scenarios."""
         if not self.eval_scenarios:
-            return [(self.training_scene(), overrides)]
+            scene = self.train_scene_of(variant)
+            return [(Path(scene).stem if scene else DEFAULT_SCENE, overrides)]
         return [(Path(s).stem, with_scene(overrides, s)) for s in self.eval_scenarios]
 
     def overrides(self, cell: Cell, agent: str) -> dict:
@@ -278,7 +293,7 @@ def _refuse_repeats(key: str, values: list) -> None:
     seen = set()
     for value in values:
         if value in seen:
-            shown = values if key != "cells" else [f"{a}@{s:g}" for a, s in values]
+            shown = values if key != "cells" else [f"{a}@{s:g}" + (f"[{v}]" if v else "") for a, s, v in values]
             raise ConfigError(f"{key} = {shown!r} is invalid; allowed: distinct values ({value!r} repeats; a cell would run twice)")
         seen.add(value)
 
@@ -403,7 +418,7 @@ def run_cell(
     start = time.perf_counter()
     cell_dir = out / "cells" / cell.run_id
     cell_dir.mkdir(parents=True, exist_ok=True)
-    config = env_config(cell.env_id, spec.training_overrides(), cell.svo_deg)
+    config = env_config(cell.env_id, spec.training_overrides(cell.variant), cell.svo_deg)
     resolved = resolved_env_config(cell.env_id, config, cell.agent == "native")
     run_info = {"cell": asdict(cell), "run_id": cell.run_id, "task_config": task_config(resolved), "config": config}
     if cell.agent in DQN_AGENTS:
@@ -416,7 +431,7 @@ def run_cell(
     episode_rows, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]
     for eval_env in cell.eval_envs:
         task = config if eval_env == cell.env_id else task_config(resolved)
-        for scene, scene_config in spec.evaluation_scenes(task):
+        for scene, scene_config in spec.evaluation_scenes(task, cell.variant):
             episode_rows += evaluate_cell(cell, policy, eval_env, scene_config, spec.eval_episodes, cell_dir, seed_base,
                                           scene=scene, tag_scene=bool(spec.eval_scenarios))  # fmt: skip
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}

@@ -69,6 +69,7 @@ BACKGROUND_ROUTES = {
 }
 EGO_ID, EGO_TYPE, EGO_ROUTE = "ego", "hcdqn_ego", "hcdqn_ego_route"
 HESITATION_SPEED = 0.05
+ONCOMING_LANE_M = 6.0  # a car this far left of the ego's path, driving against it, is oncoming
 JAYWALK_OFFSET_M = 20.0  # the unmarked crossings of sumo_nets/crosswalk_<p>m, from the zebra's centre
 ARRIVAL_OFFSET_M = 15.0  # pedestrians walk on this far along the far sidewalk
 
@@ -521,7 +522,7 @@ class SumoEnv(gym.Env):
 
     def _update_pedestrians(self, dt: float) -> None:
         sim_person, now = self.sim.person, self.time
-        present = None  # SUMO's person ids, read once someone needs them
+        present = oncoming = None  # SUMO's person ids and the oncoming cars, read once someone needs them
         for pid, ped in self.peds.items():
             person = ped.person
             if person.phase == DONE or (person.phase == WAITING and now < person.spec.arrival_s - 1e-9):
@@ -533,9 +534,12 @@ class SumoEnv(gym.Env):
                 if pid not in present:
                     person.keep_waiting(dt)  # SUMO inserts it a step after its arrival
                     continue
-                # the car's gap as it will be when the pedestrian reaches the crossing
-                entry = Approach(gap - self.speed * ped.walk_in_s, self.speed, self.ego_length)
-                if person.consider_crossing(dt, [entry], self.scene):
+                if oncoming is None:
+                    oncoming = self._oncoming_cars()
+                # each car's gap as it will be when the pedestrian reaches the crossing
+                cars = [Approach(gap - self.speed * ped.walk_in_s, self.speed, self.ego_length)]
+                cars += [Approach(s - ped.line_s - v * ped.walk_in_s, v, length) for s, v, length in oncoming]
+                if person.consider_crossing(dt, cars, self.scene):
                     sim_person.removeStage(pid, 0)
                 continue
             if pid not in present:
@@ -546,6 +550,21 @@ class SumoEnv(gym.Env):
                 ped.slowed = hesitating
             if sim_person.getRoadID(pid) == ped.goal_edge:
                 person.reach_far_curb()
+
+    def _oncoming_cars(self) -> list[tuple[float, float, float]]:
+        """(front bumper along the route, speed, length) of each other car driving against the
+        ego's direction in the lane left of its path: pedestrians judge their gap too, as on
+        ``crosswalk-v0``."""
+        vehicle, cars = self.sim.vehicle, []
+        for vid in vehicle.getIDList():
+            if vid == EGO_ID:
+                continue
+            s, lateral, seg = self.path.project(*vehicle.getPosition(vid))
+            heading = math.radians(90.0 - vehicle.getAngle(vid))
+            along, _ = self.path.to_frame(seg, math.cos(heading), math.sin(heading))
+            if 0.5 < lateral < ONCOMING_LANE_M and along < -0.7:
+                cars.append((s, vehicle.getSpeed(vid), vehicle.getLength(vid)))
+        return cars
 
     def read_snapshot(self) -> Snapshot:
         person, path = self.sim.person, self.path

@@ -11,8 +11,9 @@ route of the ego's *front bumper* [m]. A pedestrian's ``lon`` is its route
 coordinate minus the ego's ``s`` (positive ahead of the bumper) [m]; ``lat``
 is its offset from the path centre, positive to the ego's left [m]. Velocities
 are the pedestrian's own, in the same frame [m/s]. ``heading_rel`` is the
-pedestrian's walking direction minus the ego's heading [rad], so a pedestrian
-crossing from the ego's right has +pi/2.
+pedestrian's walking direction minus the route's direction where the pedestrian is
+(the ego's heading on a straight road) [rad], so a pedestrian crossing the route from
+its right has +pi/2, also on the exit arm of a turn.
 
 Observation (float32, every entry in [-1, 1]; values are clipped)
 ------------------------------------------------------------------
@@ -67,7 +68,7 @@ class PedestrianState:
     lat: float  # from the path centre, positive left [m]
     v_lon: float  # [m/s]
     v_lat: float  # [m/s]
-    heading_rel: float  # walking direction minus ego heading [rad]
+    heading_rel: float  # walking direction minus the route's direction at the pedestrian [rad]
     state: int  # WAITING, CROSSING or DONE
     wait_time_s: float  # waiting accumulated so far [s]
 

@@ -10,7 +10,9 @@ ttc       brakes hardest when the time to collision with a pedestrian in or near
           toward the target speed
 yield     stops before the crosswalk whenever a pedestrian is on it or waiting at
           its curb facing the road, and before a pedestrian crossing the road ahead
-          away from it (a jaywalker): it holds its speed until the deceleration needed
+          away from it (a jaywalker); for a pedestrian at a crosswalk just behind the
+          next one (an intersection's exit arm) it waits before the first, out of the
+          junction, if it still can: it holds its speed until the deceleration needed
           reaches ``start_braking_mps2``, then brakes with the gentlest action that
           suffices (the hardest one if none does); then proceeds
 """
@@ -82,6 +84,8 @@ class TTCPolicy(RulePolicy):
 
 class YieldPolicy(RulePolicy):
     name = "yield"
+    LATER_CROSSWALK_EDGE_M = 2.5  # half a 4 m zebra, and the pedestrian's offset from its centre line
+    BOX_M = 10.0  # a later crosswalk this close behind the next one: the car waits before the first
 
     def __init__(
         self, config: dict, stop_margin_m: float = 1.0, start_braking_mps2: float = 1.0, reaction_s: float = 0.2
@@ -94,14 +98,15 @@ class YieldPolicy(RulePolicy):
         self.curb_m = 1.5 * lane + 1.5  # farthest waiting spot from the path centre
         self.road_lat = (-lane / 2, 1.5 * lane)  # the carriageway, ego lane and oncoming lane, from the path centre
 
-    def must_yield(self, pedestrians: list[ObservedPedestrian], near_edge: float | None, speed: float) -> float | None:
+    def must_yield(self, pedestrians: list[ObservedPedestrian], zone: tuple[float, float] | None, speed: float) -> float | None:
         """Distance to stop within, or None if no pedestrian needs the car to yield.
 
         A pedestrian crossing in front always does (on the crosswalk, or on the road away
         from it); one waiting at the crosswalk's curb only while the car can still stop
         before the crosswalk (it will not step out in front of a car that cannot).
-        `near_edge` is None when no crosswalk is in view."""
-        max_brake = -self.accels.min()
+        `zone` is the next crosswalk's (near, far) edge, None when none is in view; a
+        pedestrian beyond it is at a later crosswalk (an intersection's exit arm), whose near
+        edge is taken as ``LATER_CROSSWALK_EDGE_M`` before the pedestrian."""
         stop_at = None
         for p in pedestrians:
             if p.lon <= 0:
@@ -111,8 +116,7 @@ class YieldPolicy(RulePolicy):
             if on_road and not p.in_crosswalk and not moving_away:  # jaywalking: stop before it
                 stop_at = p.lon - self.stop_margin_m if stop_at is None else min(stop_at, p.lon - self.stop_margin_m)
                 continue
-            if near_edge is None:
-                continue
+            near_edge = zone[0] if zone and p.lon <= zone[1] + 1.0 else p.lon - self.LATER_CROSSWALK_EDGE_M
             crossing = p.in_crosswalk and not moving_away
             waiting = (
                 abs(p.lat) <= self.curb_m
@@ -120,19 +124,26 @@ class YieldPolicy(RulePolicy):
                 and abs(p.sin_heading) > 0.7
                 and abs(p.lon - near_edge) < 8.0
             )
-            if waiting and not crossing:
-                room = near_edge - self.stop_margin_m - speed * self.reaction_s
-                if room <= 0 or speed * speed / (2.0 * room) > max_brake:
-                    continue  # too late to stop for it: it keeps waiting, so drive on
+            if waiting and not crossing and not self._can_stop(near_edge - self.stop_margin_m, speed):
+                continue  # too late to stop for it: it keeps waiting, so drive on
             if crossing or waiting:
                 target = min(near_edge, p.lon) - self.stop_margin_m
+                box = zone is not None and p.lon > zone[1] + 1.0 and near_edge - zone[1] < self.BOX_M
+                if box and self._can_stop(zone[0] - self.stop_margin_m, speed):
+                    target = zone[0] - self.stop_margin_m  # wait before the box between two crosswalks, not in it
                 stop_at = target if stop_at is None else min(stop_at, target)
         return stop_at
+
+    def _can_stop(self, distance: float, speed: float) -> bool:
+        """Whether the car stops within `distance`, after its reaction time, at its hardest braking."""
+        room = distance - speed * self.reaction_s
+        return room > 0 and speed * speed / (2.0 * room) <= -self.accels.min()
 
     def decide(self, obs: np.ndarray) -> int:
         scene = self.layout.decode(obs)
         speed = scene.ego_speed
-        stop_at = self.must_yield(scene.pedestrians, scene.crosswalk_near if scene.crosswalk_in_view else None, speed)
+        zone = (scene.crosswalk_near, scene.crosswalk_far) if scene.crosswalk_in_view else None
+        stop_at = self.must_yield(scene.pedestrians, zone, speed)
         if stop_at is None:
             return self.cruise(speed)
         if stop_at <= 0.0:

@@ -557,8 +557,8 @@ class SumoEnv(gym.Env):
         ``crosswalk-v0``."""
         vehicle, cars = self.sim.vehicle, []
         for vid in vehicle.getIDList():
-            if vid == EGO_ID:
-                continue
+            if vid == EGO_ID or vehicle.getRoadID(vid).startswith(":"):
+                continue  # the ego, or a car inside a junction (SUMO's right of way handles it)
             s, lateral, seg = self.path.project(*vehicle.getPosition(vid))
             heading = math.radians(90.0 - vehicle.getAngle(vid))
             along, _ = self.path.to_frame(seg, math.cos(heading), math.sin(heading))
@@ -587,7 +587,7 @@ class SumoEnv(gym.Env):
                 continue
             v_lon, v_lat = path.to_frame(seg, speed * math.cos(heading), speed * math.sin(heading))
             pedestrians.append(
-                PedestrianState(pid, s - self.s, lateral, v_lon, v_lat, _wrap(heading - ego_heading), state, ped.person.wait_time_s)
+                PedestrianState(pid, s - self.s, lateral, v_lon, v_lat, _wrap(heading - path.heading(seg)), state, ped.person.wait_time_s)
             )
         cfg = self.scene["ego"]
         return Snapshot(

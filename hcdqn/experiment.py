@@ -197,11 +197,13 @@ class ExperimentSpec(Settings):
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
             for variant in ["", *(v["name"] for v in self.variants if v.get("train_scenario"))]:
+                if self.train_scene_of(variant):
+                    with_scene({}, self.train_scene_of(variant), env_id)  # a highway env would drop its sumo keys
                 overrides = self.training_overrides(variant)
                 resolved_env_config(env_id, env_config(env_id, overrides, 0.0))  # every config error, up front
                 for scene in self.eval_scenarios:
                     try:
-                        resolved_env_config(env_id, env_config(env_id, with_scene(overrides, scene), 0.0))
+                        resolved_env_config(env_id, env_config(env_id, with_scene(overrides, scene, env_id), 0.0))
                     except ConfigError as exc:
                         raise ConfigError(f"eval_scenarios: scene '{scene}' on {env_id}: {exc}") from None
         for cell in self.expand():
@@ -255,13 +257,13 @@ class ExperimentSpec(Settings):
         scene = self.train_scene_of(variant)
         return merge_tables(scene_overrides(scene), self.scenario) if scene else self.scenario
 
-    def evaluation_scenes(self, overrides: dict, variant: str = "") -> list[tuple[str, dict]]:
+    def evaluation_scenes(self, overrides: dict, env_id: str, variant: str = "") -> list[tuple[str, dict]]:
         """(scenario column, env config) of each scene the cells are evaluated on, from the
         training config `overrides`: the training scene, or each of eval_scenarios."""
         if not self.eval_scenarios:
             scene = self.train_scene_of(variant)
             return [(Path(scene).stem if scene else DEFAULT_SCENE, overrides)]
-        return [(Path(s).stem, with_scene(overrides, s)) for s in self.eval_scenarios]
+        return [(Path(s).stem, with_scene(overrides, s, env_id)) for s in self.eval_scenarios]
 
     def overrides(self, cell: Cell, agent: str) -> dict:
         """The hyperparameter overrides of `agent` ("dqn" or "qlearning") for `cell`."""
@@ -284,9 +286,13 @@ def merge_tables(base: dict, over: dict) -> dict:
     return out
 
 
-def with_scene(overrides: dict, scene: str) -> dict:
-    """A training config evaluated on `scene`: without its mixture, the scene's keys over it."""
-    return merge_tables({k: v for k, v in overrides.items() if k != "scenes"}, scene_overrides(scene))
+def with_scene(overrides: dict, scene: str, env_id: str | None = None) -> dict:
+    """A training config evaluated on `scene`: without its mixture, the scene's keys over it.
+    A scene with sumo keys is refused on `env_id` if that is a highway env (which drops them)."""
+    keys = scene_overrides(scene)
+    if env_id is not None and BACKENDS[env_id] == "highway" and "sumo" in keys:
+        raise ConfigError(f"scene '{scene}' sets sumo keys ({', '.join(keys['sumo'])}), which {env_id} has not; allowed: a scene without a [sumo] table")
+    return merge_tables({k: v for k, v in overrides.items() if k != "scenes"}, keys)
 
 
 def _refuse_repeats(key: str, values: list) -> None:
@@ -431,7 +437,7 @@ def run_cell(
     episode_rows, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]
     for eval_env in cell.eval_envs:
         task = config if eval_env == cell.env_id else task_config(resolved)
-        for scene, scene_config in spec.evaluation_scenes(task, cell.variant):
+        for scene, scene_config in spec.evaluation_scenes(task, eval_env, cell.variant):
             episode_rows += evaluate_cell(cell, policy, eval_env, scene_config, spec.eval_episodes, cell_dir, seed_base,
                                           scene=scene, tag_scene=bool(spec.eval_scenarios))  # fmt: skip
     return {"run_id": cell.run_id, "episodes": episode_rows, "training": training_rows, "wall_s": time.perf_counter() - start}
@@ -611,7 +617,7 @@ def evaluate_run(
     native = cell["agent"] == "native"
     if native and BACKENDS[env_id] != "sumo":
         raise ConfigError(f"agent = 'native' is invalid on {env_id}; allowed: SUMO envs only (SUMO's own driver)")
-    task = with_scene(info["task_config"], scenario) if scenario else info["task_config"]
+    task = with_scene(info["task_config"], scenario, env_id) if scenario else info["task_config"]
     config = env_config(env_id, task, cell["svo_deg"])
     resolved = resolved_env_config(env_id, config, native)
     _, policy = load_policy(run_dir, observation_space(resolved), action_space(resolved), info=info)

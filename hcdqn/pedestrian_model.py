@@ -6,7 +6,8 @@ normal. ``Pedestrian`` is the one state machine every backend drives:
 
 WAITING   at its curb. It steps off once it accepts the gap to every car that
           approaches its line (``accepts_gap``): the car's time to arrival is at
-          least its critical gap (or the car stands still, or has passed). With
+          least its critical gap (or the car stands still, or has passed, or, with
+          ``yield_cue``, it is clearly braking to stop before the line). With
           ``safe_step_off`` it also never steps out in front of a car that could not
           stop before its line braking at ``safe_decel_mps2`` after a ``REACTION_S``
           delay, plus ``STOP_MARGIN_M``. This rule is what makes every default
@@ -17,6 +18,26 @@ DONE      has reached the far curb and walks on along the sidewalk.
 
 The backends only execute its decisions: highway-env moves a ``RoadObject``,
 SUMO ends the person's waiting stage and sets its walking speed.
+
+Two parameter sets (``pedestrians.gap_model``):
+
+``types`` (the default, every figure in the README): three types with their own critical
+    gaps, N(5.0, 1.0), N(3.5, 0.8) and N(1.5, 0.5) s, hesitation and speed factors;
+    walking speeds N(1.3, 0.2) m/s. Chosen for this project, not fitted to data; it stays
+    the default so that the published results stay reproducible.
+``normal`` with ``scenarios/published_pedestrians.toml``: values from the literature.
+    Walking speed N(1.35, 0.18) m/s, clipped to [0.8, 2.0]: crossing speeds in field
+    studies centre around 1.2-1.5 m/s, and 1.2 m/s (4 ft/s) is the walking speed long
+    used by the FHWA's MUTCD for signal timing. One critical gap per pedestrian,
+    N(4.0, 2.5) s clipped at 1 s or more (``gap_mean_s``, ``gap_sd_s``, ``gap_min_s``),
+    the time-to-arrival threshold of the approach/appraise/cross/leave model after
+    Feliciani et al. (2017), "A simulation model for non-signalized pedestrian crosswalks
+    based on evidence from on field observation", Intelligenza Artificiale 11(2).
+    ``yield_cue``: a pedestrian steps off in front of a car that brakes at
+    ``YIELD_CUE_DECEL_MPS2`` or more and would stop before its line at that rate; the
+    car's deceleration is the implicit cue pedestrians read (Dey and Terken, 2017,
+    "Pedestrian interaction with vehicles: roles of explicit and implicit
+    communication", AutomotiveUI '17).
 """
 
 from __future__ import annotations
@@ -39,6 +60,7 @@ TYPE_PARAMS = {
 REACTION_S = 0.4
 STOP_MARGIN_M = 1.0
 HESITATION_TTA_S = 3.0  # a pedestrian may hesitate when the car is closer than this in time
+YIELD_CUE_DECEL_MPS2 = 1.0  # braking at least this hard reads as "the car yields" (yield_cue)
 
 
 @dataclass(frozen=True)
@@ -69,7 +91,10 @@ def draw_pedestrians(rng: np.random.Generator, config: dict) -> list[PedestrianS
         params = TYPE_PARAMS[kind]
         speed = float(np.clip(rng.normal(cfg["speed_mean_mps"], cfg["speed_sd_mps"]), *cfg["speed_range_mps"]))
         speed *= params["speed_factor"]
-        gap = max(0.5, float(rng.normal(params["gap_mean"], params["gap_sd"])))
+        if cfg["gap_model"] == "normal":
+            gap = max(cfg["gap_min_s"], float(rng.normal(cfg["gap_mean_s"], cfg["gap_sd_s"])))
+        else:
+            gap = max(0.5, float(rng.normal(params["gap_mean"], params["gap_sd"])))
         hesitates = cfg["hesitation"] and rng.random() < params["hesitation_prob"]
         hesitation = float(rng.uniform(*params["hesitation_s"])) if hesitates else 0.0
         jaywalker = bool(rng.random() < cfg["jaywalker_fraction"])
@@ -168,6 +193,13 @@ class Approach:
     gap_m: float  # from the car's front bumper to the pedestrian's crossing line, positive before it [m]
     speed: float  # [m/s]
     length: float  # [m]
+    accel: float = 0.0  # [m/s^2]
+
+    def stops_before_line(self) -> bool:
+        """Clearly braking, hard enough to stop before the line (the yield cue)."""
+        if self.accel > -YIELD_CUE_DECEL_MPS2:
+            return False
+        return self.speed * self.speed / (2.0 * -self.accel) <= self.gap_m - STOP_MARGIN_M
 
     def time_to_line(self) -> float:
         return time_to_arrival(self.gap_m, self.speed, self.length)
@@ -181,9 +213,11 @@ def accepts_gap(spec: PedestrianSpec, car: Approach, config: dict) -> bool:
         return False  # the car is over the line, or stands too close to it
     if car.speed < 0.1:
         return True  # the car is standing and yields
+    cfg = config["pedestrians"]
+    if cfg["yield_cue"] and car.stops_before_line():
+        return True  # the car is braking for it
     if car.time_to_line() < spec.critical_gap_s:
         return False
-    cfg = config["pedestrians"]
     return not cfg["safe_step_off"] or car.gap_m >= stopping_distance(car.speed, cfg["safe_decel_mps2"])
 
 

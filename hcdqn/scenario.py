@@ -296,6 +296,11 @@ SCHEMA: dict[str, Any] = {
         "hesitation": Field(True, "bool", help="pedestrians may pause when the car is close"),
         "safe_step_off": Field(True, "bool", help="never step out in front of a car that cannot stop"),
         "safe_decel_mps2": Field(4.0, "float", 0.5, 10.0, help="braking assumed by safe_step_off [m/s^2]"),
+        "gap_model": Field("types", "str", choices=("types", "normal"), help="critical gaps: per type, or one normal for all"),
+        "gap_mean_s": Field(4.0, "float", 0.0, 60.0, help="gap_model normal: mean critical gap [s]"),
+        "gap_sd_s": Field(2.5, "float", 0.0, 60.0, help="gap_model normal: its standard deviation [s]"),
+        "gap_min_s": Field(1.0, "float", 0.0, 60.0, help="gap_model normal: the smallest critical gap [s]"),
+        "yield_cue": Field(False, "bool", help="step off in front of a car clearly braking to stop before the line"),
     },
     "traffic": {
         "oncoming_vehicles": Field(0, "int", 0, 20, help="IDM vehicles in the opposite lane"),

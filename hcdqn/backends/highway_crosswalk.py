@@ -150,7 +150,8 @@ class PedestrianObject(RoadObject):
         """`vehicle` as this pedestrian sees it: the ego drives +x, oncoming cars -x."""
         line, half = self.spec.crossing_s, vehicle.LENGTH / 2
         gap = line - (vehicle.position[0] + half) if isinstance(vehicle, EgoVehicle) else vehicle.position[0] - half - line
-        return Approach(gap, vehicle.speed, vehicle.LENGTH)
+        accel = vehicle.accel if isinstance(vehicle, EgoVehicle) else vehicle.action.get("acceleration", 0.0)
+        return Approach(gap, vehicle.speed, vehicle.LENGTH, float(accel))
 
     def handle_collisions(self, other: RoadObject, dt: float = 0) -> None:
         if not isinstance(other, PedestrianObject):

@@ -537,8 +537,8 @@ class SumoEnv(gym.Env):
                 if oncoming is None:
                     oncoming = self._oncoming_cars()
                 # each car's gap as it will be when the pedestrian reaches the crossing
-                cars = [Approach(gap - self.speed * ped.walk_in_s, self.speed, self.ego_length)]
-                cars += [Approach(s - ped.line_s - v * ped.walk_in_s, v, length) for s, v, length in oncoming]
+                cars = [Approach(gap - self.speed * ped.walk_in_s, self.speed, self.ego_length, self.accel)]
+                cars += [Approach(s - ped.line_s - v * ped.walk_in_s, v, length, a) for s, v, length, a in oncoming]
                 if person.consider_crossing(dt, cars, self.scene):
                     sim_person.removeStage(pid, 0)
                 continue
@@ -551,8 +551,8 @@ class SumoEnv(gym.Env):
             if sim_person.getRoadID(pid) == ped.goal_edge:
                 person.reach_far_curb()
 
-    def _oncoming_cars(self) -> list[tuple[float, float, float]]:
-        """(front bumper along the route, speed, length) of each other car driving against the
+    def _oncoming_cars(self) -> list[tuple[float, float, float, float]]:
+        """(front bumper along the route, speed, length, acceleration) of each other car driving against the
         ego's direction in the lane left of its path: pedestrians judge their gap too, as on
         ``crosswalk-v0``."""
         vehicle, cars = self.sim.vehicle, []
@@ -563,7 +563,7 @@ class SumoEnv(gym.Env):
             heading = math.radians(90.0 - vehicle.getAngle(vid))
             along, _ = self.path.to_frame(seg, math.cos(heading), math.sin(heading))
             if 0.5 < lateral < ONCOMING_LANE_M and along < -0.7:
-                cars.append((s, vehicle.getSpeed(vid), vehicle.getLength(vid)))
+                cars.append((s, vehicle.getSpeed(vid), vehicle.getLength(vid), vehicle.getAcceleration(vid)))
         return cars
 
     def read_snapshot(self) -> Snapshot:

@@ -24,6 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from hcdqn.agents.pedestrian_encoders import ENCODERS, PedestrianSetEncoder, SetQNetwork
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, schema_of, setting
@@ -48,6 +49,9 @@ class DQNConfig(Settings):
     hidden_sizes: tuple[int, ...] = setting((128, 128), "ints", 1, 65_536)
     activation: str = setting("relu", "str", choices=tuple(ACTIVATIONS), help="sigmoid is the seed paper's")
     dueling: bool = setting(False, "bool", help="a value and an advantage head (Wang et al. 2016)")
+    encoder: str = setting("mlp", "str", choices=ENCODERS, help="deep-sets or ego-attention: one embedding per observed pedestrian, pooled")
+    encoder_width: int = setting(64, "int", 1, 65_536, help="set encoders: the embedding width")
+    attention_heads: int = setting(2, "int", 1, 64, help="ego-attention: heads (a divisor of encoder_width)")
     optimizer: str = setting("adam", "str", choices=("adam", "sgd"))
     adam_implementation: str = setting("fused", "str", choices=("fused", "foreach", "for-loop"), help="torch.optim.Adam's kernel")
     adam_beta1: float = setting(0.9, "float", 0.0, 0.999999, help="the seed paper's momentum")
@@ -124,9 +128,14 @@ def mlp_layers(obs_dim: int, hidden_sizes, activation: str) -> tuple[list[nn.Mod
     return layers, width
 
 
-def make_q_network(obs_dim: int, n_actions: int, cfg: DQNConfig) -> nn.Module:
-    network = DuelingQNetwork if cfg.dueling else QNetwork
-    return network(obs_dim, n_actions, cfg.hidden_sizes, cfg.activation)
+def make_q_network(input_dim: int, n_actions: int, cfg: DQNConfig, obs_dim: int | None = None) -> nn.Module:
+    """The Q-network of `cfg` for inputs of `input_dim` entries, the first `obs_dim` of them the
+    observation (a set encoder reads its layout)."""
+    head = DuelingQNetwork if cfg.dueling else QNetwork
+    if cfg.encoder == "mlp":
+        return head(input_dim, n_actions, cfg.hidden_sizes, cfg.activation)
+    encoder = PedestrianSetEncoder(obs_dim or input_dim, input_dim, cfg.encoder, cfg.encoder_width, cfg.attention_heads)
+    return SetQNetwork(encoder, head(encoder.width, n_actions, cfg.hidden_sizes, cfg.activation))
 
 
 class ReplayBuffer:
@@ -242,8 +251,8 @@ class DQNAgent:
         self.obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         self.device = resolve_device(cfg.device)
         seed_everything(cfg.seed)
-        self.q = make_q_network(self.input_dim, self.n_actions, cfg).to(self.device)
-        self.target = make_q_network(self.input_dim, self.n_actions, cfg).to(self.device)
+        self.q = make_q_network(self.input_dim, self.n_actions, cfg, self.obs_dim).to(self.device)
+        self.target = make_q_network(self.input_dim, self.n_actions, cfg, self.obs_dim).to(self.device)
         self.target.load_state_dict(self.q.state_dict())
         self.target.requires_grad_(False)
         self.q_params = list(self.q.parameters())

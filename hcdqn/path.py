@@ -35,10 +35,14 @@ class RoutePath:
         self.length = total
         self.headings = [math.atan2(dy, dx) for _, _, dx, dy, _ in segments]
 
-    def project(self, x: float, y: float) -> tuple[float, float, int]:
-        """(s, lateral, segment index) of the closest point on the route."""
+    def project(self, x: float, y: float, near_s: float | None = None, window_m: float = 8.0) -> tuple[float, float, int]:
+        """(s, lateral, segment index) of the closest point on the route; with `near_s`, on the
+        segments within `window_m` of it (a pedestrian at a crossing near a turn is not taken
+        for one beside the turn)."""
         best = (math.inf, 0.0, 0.0, 0)
         for i, (x0, y0, dx, dy, length) in enumerate(self.segments):
+            if near_s is not None and not self.seg_start_s[i] - window_m <= near_s <= self.seg_start_s[i] + length + window_m:
+                continue
             rx, ry = x - x0, y - y0
             along = min(max(rx * dx + ry * dy, 0.0), length)
             dist2 = (rx - dx * along) ** 2 + (ry - dy * along) ** 2

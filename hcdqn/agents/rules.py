@@ -112,7 +112,8 @@ class YieldPolicy(RulePolicy):
             if p.lon <= 0:
                 continue  # already beside or behind the bumper
             moving_away = abs(p.lat) > self.half_corridor and p.lat * p.v_lat > 0.05
-            on_road = self.road_lat[0] <= p.lat <= self.road_lat[1] and abs(p.sin_heading) > 0.7
+            standing = math.hypot(p.v_lon, p.v_lat) < 0.1
+            on_road = self.road_lat[0] <= p.lat <= self.road_lat[1] and (abs(p.sin_heading) > 0.5 or standing)
             if on_road and not p.in_crosswalk and not moving_away:  # jaywalking: stop before it
                 stop_at = p.lon - self.stop_margin_m if stop_at is None else min(stop_at, p.lon - self.stop_margin_m)
                 continue
@@ -120,7 +121,7 @@ class YieldPolicy(RulePolicy):
             crossing = p.in_crosswalk and not moving_away
             waiting = (
                 abs(p.lat) <= self.curb_m
-                and math.hypot(p.v_lon, p.v_lat) < 0.1
+                and standing
                 and abs(p.sin_heading) > 0.7
                 and abs(p.lon - near_edge) < 8.0
             )

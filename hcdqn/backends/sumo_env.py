@@ -423,7 +423,7 @@ class SumoEnv(gym.Env):
                 person=Pedestrian(spec),
                 line_s=crossing.centre,
                 goal_edge=goal,
-                curb_frame=self.path.project(*curb),
+                curb_frame=self.path.project(*curb, near_s=crossing.centre),
                 walk_in_s=min(math.dist(curb, end) for end in crossing.ends) / spec.speed_mps,
             )
 
@@ -580,7 +580,7 @@ class SumoEnv(gym.Env):
                 s, lateral, seg = ped.curb_frame
                 speed, heading = 0.0, path.heading(seg) + (math.pi / 2 if lateral < 0 else -math.pi / 2)  # faces the road
             elif pid in present:
-                s, lateral, seg = path.project(*person.getPosition(pid))
+                s, lateral, seg = path.project(*person.getPosition(pid), near_s=ped.line_s)
                 speed = person.getSpeed(pid)
                 heading = math.radians(90.0 - person.getAngle(pid))
             else:

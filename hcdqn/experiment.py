@@ -45,7 +45,7 @@ from hcdqn.results import (
     write_config,
     write_summary,
 )
-from hcdqn.scenario import SCHEMA, Settings, load_toml, parse_svo, resolve_config, schema_of, setting
+from hcdqn.scenario import SCHEMA, Settings, load_toml, parse_svo, resolve_config, scenario_overrides, schema_of, setting
 from hcdqn.subprocess_env import SubprocessEnv
 from hcdqn.task import CrossingEnv
 from hcdqn.video import record_video
@@ -177,7 +177,7 @@ class ExperimentSpec(Settings):
                     raise ConfigError(f"variants.{key} = {variant[key]!r} is invalid; allowed: a table")
         _refuse_repeats("variants.name", [v["name"] for v in self.variants])
         _refuse_repeats("eval_scenarios", self.eval_scenarios)
-        for where, table in [("scenario", self.scenario), *((f"scene '{s}'", scene_overrides(s)) for s in self.scenes())]:
+        for where, table in [("scenario", self.scenario), *((f"scene '{s}'", scenario_overrides(s)) for s in self.scenes())]:
             svo = table.get("svo")
             if isinstance(svo, dict) and "angle_deg" in svo:
                 raise ConfigError(
@@ -255,7 +255,7 @@ class ExperimentSpec(Settings):
     def training_overrides(self, variant: str = "") -> dict:
         """The env config a cell of `variant` trains on: its scene's keys, then the scenario table's."""
         scene = self.train_scene_of(variant)
-        return merge_tables(scene_overrides(scene), self.scenario) if scene else self.scenario
+        return merge_tables(scenario_overrides(scene), self.scenario) if scene else self.scenario
 
     def evaluation_scenes(self, overrides: dict, env_id: str, variant: str = "") -> list[tuple[str, dict]]:
         """(scenario column, env config) of each scene the cells are evaluated on, from the
@@ -271,25 +271,19 @@ class ExperimentSpec(Settings):
         return {**getattr(self, agent), **variant.get(agent, {})}
 
 
-def scene_overrides(scene: str) -> dict:
-    """A scene file's keys (a name in scenarios/ or a path)."""
-    from hcdqn.scenario import scenario_overrides
-
-    return scenario_overrides(scene)
-
-
 def merge_tables(base: dict, over: dict) -> dict:
     """`over`'s keys over `base`'s, table by table."""
     out = copy.deepcopy(base)
     for key, value in over.items():
-        out[key] = merge_tables(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "scenes" else copy.deepcopy(value)
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict) and key != "scenes"  # a mixture is replaced whole
+        out[key] = merge_tables(out[key], value) if nested else copy.deepcopy(value)
     return out
 
 
 def with_scene(overrides: dict, scene: str, env_id: str | None = None) -> dict:
     """A training config evaluated on `scene`: without its mixture, the scene's keys over it.
     A scene with sumo keys is refused on `env_id` if that is a highway env (which drops them)."""
-    keys = scene_overrides(scene)
+    keys = scenario_overrides(scene)
     if env_id is not None and BACKENDS[env_id] == "highway" and "sumo" in keys:
         raise ConfigError(f"scene '{scene}' sets sumo keys ({', '.join(keys['sumo'])}), which {env_id} has not; allowed: a scene without a [sumo] table")
     return merge_tables({k: v for k, v in overrides.items() if k != "scenes"}, keys)

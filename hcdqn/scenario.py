@@ -377,27 +377,24 @@ def resolve_config(user: dict | None = None, *, base: dict | None = None, extra_
 def at_end(config: dict, end: int) -> dict:
     """`config` with every distribution at its low (or first) value, `end` = 0, or its high
     (or last) value, `end` = -1; `config` itself if nothing varies."""
-    if not any(is_distribution(v) for v in _leaves(config)):
+    if not has_distribution(config):
         return config
-    return _map_distributions(config, lambda d: next(iter(d.values()))[end])
+    return map_distributions(config, lambda d: next(iter(d.values()))[end])
 
 
-def _leaves(config: dict):
-    for value in config.values():
-        if isinstance(value, dict) and not is_distribution(value):
-            yield from _leaves(value)
-        else:
-            yield value
+def has_distribution(table: dict) -> bool:
+    """Whether a key of `table`, at any depth, holds a distribution."""
+    return any(is_distribution(v) or (isinstance(v, dict) and has_distribution(v)) for v in table.values())
 
 
-def _map_distributions(config: dict, pick, schema: dict = SCHEMA) -> dict:
+def map_distributions(config: dict, pick, schema: dict = SCHEMA) -> dict:
     """A copy of `config` with each distribution replaced by ``pick(distribution)``, in SCHEMA order."""
     out = {}
     for key, value in config.items():
         if is_distribution(value) and not isinstance(schema.get(key), dict):
             out[key] = copy.deepcopy(pick(value))
         elif isinstance(value, dict) and isinstance(schema.get(key), dict):
-            out[key] = _map_distributions(value, pick, schema[key])
+            out[key] = map_distributions(value, pick, schema[key])
         else:
             out[key] = value
     return out

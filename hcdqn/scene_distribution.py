@@ -14,9 +14,11 @@ import numpy as np
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import (
     VARYING_KEYS,
-    _map_distributions,
+    at_end,
     check_consistency,
+    has_distribution,
     is_distribution,
+    map_distributions,
     may_vary,
     resolve_config,
     scenario_overrides,
@@ -44,11 +46,7 @@ def apply_scene(config: dict, name: str) -> dict:
 
 
 def varies(config: dict) -> bool:
-    return bool(config["scenes"]) or _has_distribution(config)
-
-
-def _has_distribution(table: dict) -> bool:
-    return any(is_distribution(v) or (isinstance(v, dict) and _has_distribution(v)) for v in table.values())
+    return bool(config["scenes"]) or has_distribution(config)
 
 
 def _draw(distribution: dict, rng: np.random.Generator):
@@ -77,12 +75,10 @@ class SceneDistribution:
         if not self.varies:
             return self.names[0], self.config
         i = int(rng.choice(len(self.variants), p=self.weights)) if len(self.variants) > 1 else 0
-        episode = _map_distributions(self.variants[i], lambda d: _draw(d, rng))
+        episode = map_distributions(self.variants[i], lambda d: _draw(d, rng))
         check_consistency(episode)
         return self.names[i], episode
 
     def concrete(self) -> list[dict]:
         """Every scene at both ends of its distributions: what a backend checks up front."""
-        from hcdqn.scenario import at_end
-
         return [at_end(v, end) for v in self.variants for end in (0, -1)]

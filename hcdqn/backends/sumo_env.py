@@ -120,6 +120,7 @@ def crossing_node(edge: str) -> str:
     """The node of crossing edge ``:<node>_c<i>``."""
     return edge[1 : edge.rindex("_c")]
 
+
 @dataclass(slots=True)
 class SumoPedestrian:
     """A SUMO person and its decisions."""

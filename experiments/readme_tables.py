@@ -1,6 +1,10 @@
 """Markdown tables for the README from results folders' summary.csv.
 
     python experiments/readme_tables.py results/paper_table2 results/svo_sweep ...
+    python experiments/readme_tables.py --by-scene results/generalisation results/generalisation_rules
+
+--by-scene: one table per env, a row per scene and a column per policy (agent @ angle), each
+cell "collisions [Wilson 95%] / success / ego travel time", over every folder given.
 """
 
 from __future__ import annotations
@@ -37,7 +41,32 @@ def table(folder: Path) -> str:
     return "\n".join([f"`{folder}`", "", head, rule, *rows])
 
 
+def scene_tables(folders: list[Path]) -> str:
+    summary = pd.concat([pd.read_csv(f / "summary.csv") for f in folders], ignore_index=True)
+    out = []
+    for env_id, rows in summary.groupby("env_id", sort=False):
+        policies = list(dict.fromkeys(f"{a} @ {s:g}" for a, s in zip(rows["agent"], rows["svo_deg"])))
+        out += [f"`{env_id}` (n per cell: {int(rows['n'].min())}-{int(rows['n'].max())})", "",
+                "| scene | " + " | ".join(policies) + " |", "|" + "---|" * (1 + len(policies))]  # fmt: skip
+        for scene, group in rows.groupby("scenario", sort=False):
+            cells = []
+            for policy in policies:
+                match = group[[f"{a} @ {s:g}" == policy for a, s in zip(group["agent"], group["svo_deg"])]]
+                if not len(match):
+                    cells.append("")
+                    continue
+                r = match.iloc[0]
+                cells.append(f"{r['collision_rate']:.1%} [{r['collision_wilson_low']:.1%}, {r['collision_wilson_high']:.1%}] / "
+                             f"{r['success_mean']:.1%} / {r['ego_travel_time_s_mean']:.1f} s")  # fmt: skip
+            out.append(f"| {scene} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 if __name__ == "__main__":
-    for arg in sys.argv[1:]:
-        print(table(Path(arg)))
-        print()
+    if sys.argv[1:2] == ["--by-scene"]:
+        print(scene_tables([Path(a) for a in sys.argv[2:]]))
+    else:
+        for arg in sys.argv[1:]:
+            print(table(Path(arg)))
+            print()

@@ -12,6 +12,8 @@ from hcdqn.agents.rules import YieldPolicy
 from hcdqn.cli import main
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import ExperimentSpec, run_cell
+from hcdqn.plots import plot_scenes
+from hcdqn.results import write_summary
 from hcdqn.scenario import SCENARIO_DIR, load_scenario, resolve_config
 from hcdqn.scene_distribution import SceneDistribution
 
@@ -140,6 +142,10 @@ def test_eval_scenarios_give_a_scenario_column_and_a_summary_per_scene(tmp_path)
     crowd = gym.make("crosswalk-v0", scenario="crowd")
     assert rows[rows.scenario == "crowd"].iloc[0]["return"] == pytest.approx(yield_episode(crowd, 1_000_000)["return"])
     crowd.close()
+    rows.to_csv(tmp_path / "episodes.csv", index=False)
+    summary = write_summary(tmp_path)
+    assert list(summary["scenario"]) == ["crowd", "default"] and list(summary["n"]) == [2, 2]
+    assert plot_scenes(tmp_path, summary).stat().st_size > 0
 
 
 def test_cli_trains_on_a_mixture_and_evaluates_a_saved_run_in_a_scene(tmp_path):

@@ -182,3 +182,30 @@ def test_published_pedestrians_draw_one_normal_gap_and_read_the_yielding_cue():
     assert not accepts_gap(spec, coasting, config) and accepts_gap(spec, braking, config)
     assert not accepts_gap(spec, too_late, config)
     assert not accepts_gap(spec, braking, load_scenario("default"))  # the default model has no cue
+
+
+@pytest.mark.parametrize("scene", CROSSWALK_SCENES)
+def test_parity_of_the_two_backends_in_every_shared_scene(scene):
+    """The ego and one waiting pedestrian at the same relative positions on both backends, in each
+    scene of the suite (a jaywalker at an unmarked crossing in `jaywalkers`)."""
+    config = {"observation": {"pedestrians": 10}}
+    sumo = gym.make("sumo-crosswalk-v0", scenario=scene, config=config)
+    highway = gym.make("crosswalk-v0", scenario=scene, config=config)
+    try:
+        zebra = sumo.unwrapped.scene["crosswalk"]["position_m"]
+        jaywalker = scene == "jaywalkers"
+        waiting = {"id": "p", "kind": "cautious", "side": 1, "speed_mps": 1.3, "critical_gap_s": 30.0,
+                   "crossing_s": zebra - 20.0 if jaywalker else zebra, "jaywalker": jaywalker}  # fmt: skip
+        sumo.reset(seed=0, options={"pedestrians": [waiting], "ego_speed": 8.0})
+        curb_s = sumo.unwrapped.peds["p"].curb_frame[0]  # where SUMO's pedestrian waits along the route
+        opts = {"pedestrians": [{**waiting, "crossing_s": curb_s}], "ego_speed": 8.0}
+        obs_s, _ = sumo.reset(seed=0, options=opts)
+        obs_h, _ = highway.reset(seed=0, options=opts)
+        for action in [4, 4, 5, 3, 2, 1, 0, 0, 3, 5, 5, 4] * 2:
+            np.testing.assert_allclose(obs_s[:4], obs_h[:4], atol=0.005)  # speed, accel, crosswalk edges
+            np.testing.assert_allclose(obs_s[4:13], obs_h[4:13], atol=0.01)  # the pedestrian
+            obs_s, *_ = sumo.step(action)
+            obs_h, *_ = highway.step(action)
+    finally:
+        sumo.close()
+        highway.close()

@@ -62,6 +62,8 @@ def wrong_values(field) -> list:
         return [5]
     if kind == "tables":
         return ["x", [1]]
+    if kind == "scenes":
+        return [5, {"nowhere": 1.0}]
     raise ValueError(kind)
 
 

@@ -1,4 +1,5 @@
-"""Long fuzzing: random valid scenario configs and random actions, on each backend.
+"""Long fuzzing: random valid scenario configs (per-episode distributions and scene mixtures
+among them) and random actions, on each backend.
 Checks: no exception, no NaN or inf in observations, rewards or info, observations
 inside observation_space. The short version runs in the tests (tests/test_reliability.py).
 
@@ -15,31 +16,42 @@ import gymnasium as gym
 import numpy as np
 
 import hcdqn  # noqa: F401
+from hcdqn.scenario import scenario_overrides
 
 
-def random_config(rng: np.random.Generator, sumo: bool) -> dict:
+def random_config(rng: np.random.Generator, env_id: str) -> dict:
     low, high = sorted(rng.integers(0, 6, size=2).tolist())
     a0, a1 = sorted(rng.uniform(0, 20, size=2).tolist())
     v0, v1 = sorted(rng.uniform(0, 13.8, size=2).tolist())
     config = {
         "pedestrians": {
-            "count": [low, high],
+            "count": [low, high] if rng.random() < 0.7 else {"choice": [[low, low], [high, high]]},
             "arrival_window_s": [a0, a1],
-            "speed_mean_mps": float(rng.uniform(0.3, 3.0)),
+            "speed_mean_mps": float(rng.uniform(0.3, 3.0)) if rng.random() < 0.7 else {"uniform": [0.8, 2.5]},
             "speed_sd_mps": float(rng.uniform(0, 1)),
             "hesitation": bool(rng.random() < 0.5),
             "safe_step_off": bool(rng.random() < 0.5),
             "type_mix": {"cautious": float(rng.random()), "average": float(rng.random()), "distracted": float(rng.random()) + 0.01},
+            "gap_model": "normal" if rng.random() < 0.3 else "types",
+            "yield_cue": bool(rng.random() < 0.3),
         },
         "ego": {"initial_speed_mps": [v0, v1]},
         "svo": {"angle_deg": float(rng.uniform(-90, 90))},
-        "observation": {"pedestrians": int(rng.integers(1, 8))},
+        "observation": {"pedestrians": int(rng.integers(1, 11))},
         "action": {"accelerations_mps2": "paper" if rng.random() < 0.3 else "default"},
         "duration_s": float(rng.uniform(5, 60)),
+        "traffic": {"oncoming_vehicles": int(rng.integers(0, 4))},
     }
-    if not sumo:
+    if env_id != "sumo-intersection-v0":
         config["pedestrians"]["jaywalker_fraction"] = float(rng.random() * 0.5)
-        config["traffic"] = {"oncoming_vehicles": int(rng.integers(0, 4))}
+        config["pedestrians"]["jaywalk_offset_m"] = [20.0, 20.0]
+        positions = [60.0, 120.0, 160.0]
+        config["crosswalk"] = {"position_m": positions[int(rng.integers(3))] if rng.random() < 0.7 else {"choice": positions}}
+    else:
+        config["sumo"] = {"route": {"choice": ["straight", "left", "right"]}, "background_vehicles": int(rng.integers(0, 4))}
+    if rng.random() < 0.2:  # a scene mixture instead of the keys above
+        mix = scenario_overrides("train_mix_intersection" if env_id == "sumo-intersection-v0" else "train_mix")
+        config = {"scenes": mix["scenes"], "observation": config["observation"]}
     return config
 
 
@@ -56,7 +68,7 @@ def fuzz(env_id: str, steps: int, seed: int) -> tuple[int, int, float]:
     done_steps = episodes = 0
     start = time.perf_counter()
     while done_steps < steps:
-        env = gym.make(env_id, config=random_config(rng, env_id.startswith("sumo")))
+        env = gym.make(env_id, config=random_config(rng, env_id))
         try:
             obs, info = env.reset(seed=int(rng.integers(1 << 30)))
             for _ in range(int(rng.integers(1, 6))):  # a few episodes per config

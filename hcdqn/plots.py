@@ -195,9 +195,9 @@ def plot_risk(plots: Path) -> Path:
 def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
     """Four panels against the SVO angle, 95% intervals clipped at each metric's range (no
     negative times or distances), the legend below the panels, off the data."""
-    if summary["svo_deg"].nunique() < 2:
-        return None
     scenes = "scenario" in summary and summary["scenario"].nunique() > 1
+    if summary["svo_deg"].nunique() < (3 if scenes else 2):
+        return None  # two angles over several scenes: scenes.png shows them
     groups = summary.groupby(["env_id", "scenario", "agent"] if scenes else ["env_id", "agent"])
     panels = [
         ("ego_travel_time_s_mean", "ego travel time [s]"),

@@ -197,8 +197,9 @@ class ExperimentSpec(Settings):
             _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
             for variant in ["", *(v["name"] for v in self.variants if v.get("train_scenario"))]:
-                if self.train_scene_of(variant):
-                    with_scene({}, self.train_scene_of(variant), env_id)  # a highway env would drop its sumo keys
+                trained_on = self.train_scene_of(variant)
+                if trained_on:
+                    with_scene({}, trained_on, env_id)  # a highway env would drop its sumo keys
                 overrides = self.training_overrides(variant)
                 resolved_env_config(env_id, env_config(env_id, overrides, 0.0))  # every config error, up front
                 for scene in self.eval_scenarios:
@@ -247,10 +248,13 @@ class ExperimentSpec(Settings):
         trained = [v.get("train_scenario", "") for v in self.variants]
         return list(dict.fromkeys(s for s in (self.train_scenario, *trained, *self.eval_scenarios) if s))
 
+    def variant(self, name: str) -> dict:
+        """The variant table named `name` ({} for none)."""
+        return next((v for v in self.variants if v["name"] == name), {})
+
     def train_scene_of(self, variant: str = "") -> str:
         """The scene file a cell of `variant` trains on: the variant's train_scenario, else the spec's."""
-        found = next((v for v in self.variants if v["name"] == variant), {})
-        return found.get("train_scenario") or self.train_scenario
+        return self.variant(variant).get("train_scenario") or self.train_scenario
 
     def training_overrides(self, variant: str = "") -> dict:
         """The env config a cell of `variant` trains on: its scene's keys, then the scenario table's."""
@@ -267,8 +271,7 @@ class ExperimentSpec(Settings):
 
     def overrides(self, cell: Cell, agent: str) -> dict:
         """The hyperparameter overrides of `agent` ("dqn" or "qlearning") for `cell`."""
-        variant = next((v for v in self.variants if v["name"] == cell.variant), {})
-        return {**getattr(self, agent), **variant.get(agent, {})}
+        return {**getattr(self, agent), **self.variant(cell.variant).get(agent, {})}
 
 
 def merge_tables(base: dict, over: dict) -> dict:
@@ -622,7 +625,8 @@ def evaluate_run(
     lock = FolderLock(out)
     try:
         key = (info["run_id"], env_id, run.label_on(env_id), scene)
-        keep_rows(out / "episodes.csv", lambda row: tuple(row[i] for i in (0, 1, 3, 6)) != key)  # evaluating again replaces
+        columns = [EPISODE_COLUMNS.index(c) for c in ("run_id", "env_id", "agent", "scenario")]
+        keep_rows(out / "episodes.csv", lambda row: tuple(row[i] for i in columns) != key)  # evaluating again replaces
         writer = CsvAppender(out / "episodes.csv", EPISODE_COLUMNS)
         try:
             video_dir = Path(video) if video else None

@@ -59,12 +59,12 @@ from hcdqn.scene_distribution import SceneDistribution
 from hcdqn.task import CrossingTask
 
 NET_DIR = Path(__file__).resolve().parent.parent.parent / "sumo_nets"
+# a network without an entry here is a straight road from node W to node E: the ego drives W to E,
+# background cars E to W (``NetworkFile.chain``)
 ROUTES = {
-    "crosswalk": {"straight": ["WC", "CE"]},
     "intersection": {"straight": ["WC", "CE"], "left": ["WC", "CN"], "right": ["WC", "CS"]},
 }
 BACKGROUND_ROUTES = {
-    "crosswalk": [["EC", "CW"]],
     "intersection": [["EC", "CW"], ["NC", "CS"], ["SC", "CN"], ["EC", "CS"], ["NC", "CE"], ["SC", "CW"]],
 }
 EGO_ID, EGO_TYPE, EGO_ROUTE = "ego", "hcdqn_ego", "hcdqn_ego_route"
@@ -112,13 +112,17 @@ class RouteCrossing:
 
     @property
     def jaywalk(self) -> bool:
-        """An unmarked crossing, for jaywalkers (its node is named J...)."""
-        return self.node.startswith("J")
+        return is_jaywalk_crossing(self.edge)
 
 
 def crossing_node(edge: str) -> str:
     """The node of crossing edge ``:<node>_c<i>``."""
     return edge[1 : edge.rindex("_c")]
+
+
+def is_jaywalk_crossing(edge: str) -> bool:
+    """An unmarked crossing, for jaywalkers: its node is named J..."""
+    return crossing_node(edge).startswith("J")
 
 
 @dataclass(slots=True)
@@ -156,7 +160,7 @@ class NetworkFile:
         for lane in root.iter("lane"):
             if "_c" in lane.get("id", "") and lane.get("id").startswith(":"):
                 xs = [float(p.split(",")[0]) for p in lane.get("shape").split()]
-                if crossing_node(lane.get("id").rsplit("_", 1)[0]).startswith("J"):
+                if is_jaywalk_crossing(lane.get("id").rsplit("_", 1)[0]):
                     self.jaywalk_points.append(sum(xs) / len(xs))
                 else:
                     self.crossings.append((sum(xs) / len(xs), float(lane.get("width"))))

@@ -6,10 +6,11 @@ pip install 'hcdqn[bench]'.
     python benchmarks/bench_time_to_policy.py [--env crosswalk-v0] [--seeds 0,1] [--budget 100000]
 
 Both get the same env, network (MLP 128x128, ReLU), hyperparameters (hcdqn's defaults; SB3's DQN
-has no double DQN), epsilon schedule in absolute steps, and recipe: every ``--check-every`` steps,
-30 greedy validation episodes (seeds 2,000,000 + i, timed) keep the best network so far, which is
-then checked against the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in
-chunks of 100, stopped as soon as the bar can no longer be met).
+has no double DQN), epsilon schedule in absolute steps, and recipe (an experiment's defaults):
+every ``--check-every`` steps, greedy validation episodes (seeds 2,000,000 + i, timed) ranked by
+the experiment's ``validation_score`` keep the best network so far, which is then checked against
+the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
+stopped as soon as the bar can no longer be met).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
 time (5x its whole run where hcdqn never reached the bar), and then its best figure is printed.
 """
@@ -26,10 +27,13 @@ import torch
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
 from hcdqn.errors import require_extra
-from hcdqn.experiment import EVAL_SEED_BASE, VALIDATION_SEED_BASE, env_config, evaluate, make_env, run_episode
+from hcdqn.experiment import (
+    EVAL_SEED_BASE, EXPERIMENT_DQN_DEFAULTS, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, run_episode,
+    validation_score,
+)  # fmt: skip
 from hcdqn.registration import BACKENDS
 
-VALIDATION_EPISODES = 30
+SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
 MAX_COLLISIONS, MIN_SUCCESS = 0.01, 0.95
 
 
@@ -52,17 +56,18 @@ class Run:
 
     def __init__(self, name: str, env_id: str, config: dict, episodes: int) -> None:
         self.name, self.env_id, self.config, self.episodes = name, env_id, config, episodes
-        self.clock, self.best_score, self.best_policy = Clock(), -np.inf, None
+        self.clock, self.best_score, self.best_policy = Clock(), None, None
         self.checks: list[tuple] = []  # (step, seconds, collision rate, success, episodes)
         self.reached: tuple[int, float] | None = None
 
     def validate_and_check(self, step: int, policy, snapshot) -> None:
         env = make_env(self.env_id, self.config)  # a fresh env each time: one libsumo simulation per process
         try:
-            score = float(np.mean([run_episode(env, policy, VALIDATION_SEED_BASE + i)["return"] for i in range(VALIDATION_EPISODES)]))
+            episodes = [run_episode(env, policy, VALIDATION_SEED_BASE + i) for i in range(SPEC.validation_episodes)]
         finally:
             env.close()
-        if score > self.best_score:
+        score = validation_score(SPEC, episodes, [m["return"] for m in episodes])
+        if self.best_score is None or score > self.best_score:
             self.best_score, self.best_policy = score, snapshot()
         seconds = self.clock.elapsed()
         checked = time.perf_counter()
@@ -152,7 +157,7 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
                        vec_env_kwargs={"start_method": "spawn"} if vec is SubprocVecEnv else None)  # fmt: skip
     model = DQN(
         "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
-        batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+        batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma, n_steps=cfg.n_steps, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
         target_update_interval=cfg.target_update_interval, exploration_initial_eps=cfg.epsilon_start,
         exploration_final_eps=cfg.epsilon_end, exploration_fraction=cfg.exploration_fraction * budget / steps,
         max_grad_norm=cfg.max_grad_norm, policy_kwargs={"net_arch": list(cfg.hidden_sizes), "activation_fn": torch.nn.ReLU},
@@ -180,7 +185,7 @@ def main() -> None:
     parser.add_argument("--env", default="crosswalk-v0")
     parser.add_argument("--seeds", default="0,1")
     parser.add_argument("--budget", type=int, default=100_000, help="hcdqn's step budget")
-    parser.add_argument("--check-every", type=int, default=10_000)
+    parser.add_argument("--check-every", type=int, default=EXPERIMENT_DQN_DEFAULTS["validation_interval"])
     parser.add_argument("--episodes", type=int, default=500)
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -50,6 +50,8 @@ def _add_common(p: argparse.ArgumentParser, *, svo_default: str, agents_default:
     p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")
     p.add_argument("--scenario", default=None, help="a scene to train on (a name in scenarios/, e.g. train_mix, or a TOML path); its keys go over the env's default")
     p.add_argument("--eval-scenarios", default=None, help="scenes to evaluate on, comma-separated (default: the training scene)")
+    p.add_argument("--dqn", default=None, metavar="KEY=VALUE,...",
+                   help="DQN hyperparameters over the defaults, e.g. encoder=deep-sets,n_steps=3 (values in TOML syntax)")  # fmt: skip
     _add_run_options(p)
 
 
@@ -109,6 +111,27 @@ def _envs(args) -> list[str]:
     return _list(args.env or "crosswalk-v0")
 
 
+def _key_values(text: str | None, flag: str) -> dict:
+    """``a=1,b=deep-sets,c=[64,64]`` as a table: each value read as TOML, else as a string."""
+    import tomllib
+
+    table, parts = {}, []
+    for part in (text or "").split(","):  # commas inside [...] belong to a list
+        if parts and parts[-1].count("[") > parts[-1].count("]"):
+            parts[-1] += "," + part
+        else:
+            parts.append(part)
+    for part in filter(str.strip, parts):
+        key, sep, value = part.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"{flag} = {text!r} is invalid; allowed: KEY=VALUE pairs, comma-separated, e.g. n_steps=3")
+        try:
+            table[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            table[key.strip()] = value.strip()
+    return table
+
+
 def _spec_from_flags(args, name: str):
     from hcdqn.experiment import ExperimentSpec
 
@@ -122,6 +145,7 @@ def _spec_from_flags(args, name: str):
         eval_episodes=args.episodes,
         train_scenario=args.scenario or "",
         eval_scenarios=_list(args.eval_scenarios or ""),
+        dqn=_key_values(args.dqn, "--dqn"),
     )
 
 

@@ -64,6 +64,7 @@ EXPERIMENT_DQN_DEFAULTS = {"checkpoint_interval": 10_000, "save_buffer": True, "
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recipes, disjoint from both
 EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}
+VALIDATION_SCORES = ("return", "safety")
 DEFAULT_SCENE = "default"  # the scenario column of an env's own default scene
 
 
@@ -129,6 +130,9 @@ class ExperimentSpec(Settings):
     qlearning: dict = setting({}, "table")
     variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}, train_scenario = ...}], learning agents only")
     validation_episodes: int = setting(30, "int", 0, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
+    validation_score: str = setting("return", "str", choices=VALIDATION_SCORES,
+                                    help="DQN: how validations rank networks: the mean return, or safety: success >= validation_min_success first, then the fewest collisions, then the mean return")  # fmt: skip
+    validation_min_success: float = setting(0.95, "float", 0.0, 1.0, help="validation_score = safety: the success rate a network must reach first")
     episode_seeds: str = setting("evaluation", "str", choices=tuple(EPISODE_SEED_BASES),
                                  help="validation: evaluate on seeds 3,000,000 + i, to choose a recipe without the evaluation seeds")  # fmt: skip
     description: str = setting("", "str")
@@ -494,6 +498,15 @@ def dqn_config(spec: ExperimentSpec, cell: Cell) -> DQNConfig:
     return DQNConfig.from_dict({**values, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
 
 
+def validation_score(spec: ExperimentSpec, episodes: list[dict], returns: list[float]) -> tuple:
+    """How a validation ranks a network (``spec.validation_score``), compared element by element."""
+    mean_return = float(np.mean(returns))
+    if spec.validation_score == "return":
+        return (mean_return,)
+    success, collisions = float(np.mean([m["success"] for m in episodes])), float(np.mean([m["collision"] for m in episodes]))
+    return (float(success >= spec.validation_min_success), -collisions, mean_return)
+
+
 def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
     cfg = dqn_config(spec, cell)
     run_info["dqn"] = asdict(cfg)
@@ -517,14 +530,15 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
             validation_env = SubprocessEnv(make_validation_env) if sumo and cfg.num_envs == 1 else make_validation_env()
             cleanup.callback(validation_env.close)
 
-        def validate(agent: DQNAgent) -> float:
+        def validate(agent: DQNAgent) -> tuple:
             if cell.agent == "dqn-svo":  # the episodes take the cell's angles in turn
                 angles = [cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)]
-                returns = [return_at(run_episode(validation_env, agent.at_angle(a), VALIDATION_SEED_BASE + i), a)
-                           for i, a in enumerate(angles)]  # fmt: skip
+                episodes = [run_episode(validation_env, agent.at_angle(a), VALIDATION_SEED_BASE + i) for i, a in enumerate(angles)]
+                returns = [return_at(m, a) for m, a in zip(episodes, angles)]
             else:
-                returns = [run_episode(validation_env, agent, VALIDATION_SEED_BASE + i)["return"] for i in range(spec.validation_episodes)]
-            return float(np.mean(returns))
+                episodes = [run_episode(validation_env, agent, VALIDATION_SEED_BASE + i) for i in range(spec.validation_episodes)]
+                returns = [m["return"] for m in episodes]
+            return validation_score(spec, episodes, returns)
 
         if agent is None:
             agent = agent_class(envs.single_observation_space, envs.single_action_space, cfg)
@@ -539,7 +553,7 @@ def _train_dqn(cell, spec, config, cell_dir, run_info, progress, resume):
         )
     best = best_checkpoint(checkpoint)
     run_info["evaluated_checkpoint"] = best.name
-    run_info["best_validation_return"] = policy.best_score
+    run_info["best_validation_score"] = list(policy.best_score or ())
     return (agent_class.load(best) if best != checkpoint else policy), log.rows
 
 

@@ -71,6 +71,9 @@ CASES = [
     compare_case("ray-address-auto-no-cluster", ["--agents", "yield", "--engine", "ray", "--ray-address", "auto", "--out", "{d}/o"],
                  "--ray-address = 'auto': no Ray cluster there"),  # fmt: skip
     compare_case("scenario-missing", ["--scenario", "nowhere.toml", "--out", "{d}/o"], "scenario 'nowhere.toml' not found"),
+    compare_case("dqn-flag-unknown-key", ["--dqn", "nsteps=3", "--out", "{d}/o"], "unknown key 'dqn.nsteps'; allowed: total_steps"),
+    compare_case("dqn-flag-bad-value", ["--dqn", "n_steps=0", "--out", "{d}/o"], "dqn.n_steps = 0 is invalid; allowed: an integer in [1, 1000]"),
+    compare_case("dqn-flag-no-value", ["--dqn", "n_steps", "--out", "{d}/o"], "--dqn = 'n_steps' is invalid; allowed: KEY=VALUE pairs"),
     ("train-several-cells", "cli", (["train", "--svo", "0,45", "--out", "{d}/o"], {}), "train runs one agent"),
     ("run-missing-spec", "cli", (["run", "{d}/missing.toml", "--out", "{d}/o"], {}), "experiment spec {d}/missing.toml: file not found"),
     ("plot-missing-folder", "cli", (["plot", "{d}/nowhere"], {}), "results folder {d}/nowhere: not found"),

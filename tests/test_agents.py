@@ -1,3 +1,5 @@
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,12 +13,15 @@ from hcdqn.agents.dqn import (
     DuelingQNetwork,
     QNetwork,
     ReplayBuffer,
+    as_score,
+    best_checkpoint,
     epsilon_at,
     make_vector_env,
     td_targets,
     train,
 )
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
+from hcdqn.agents.replay import NStepWindow, PrioritizedReplayBuffer
 from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
 from hcdqn.errors import ConfigError
 from hcdqn.interface import ObservationLayout
@@ -84,6 +89,52 @@ def test_trainer_stores_the_final_observation_and_only_termination():
     assert buf.size == 6 and not buf.terminated[:6].any()  # truncation is not termination
     # the second transition of each episode ends in the true last state (pos 2), not the reset state
     assert buf.next_obs[1].argmax() == 2 and buf.obs[2].argmax() == 0
+
+
+def test_n_step_window_sums_rewards_and_releases_what_is_left_at_an_episode_end():
+    gamma, n = 0.5, 3
+    window = NStepWindow(2, n, gamma)
+    out = []
+    # env 0 runs 4 steps and terminates; env 1 runs 2 steps and is truncated, then starts again
+    for t in range(4):
+        obs = np.array([[t, 0.0], [t, 1.0]], dtype=np.float32)
+        done = np.array([t == 3, t == 1])
+        released = window.push(obs, obs + 1, np.array([t, 10 + t]), np.array([1.0, 2.0]) * (t + 1), done & [True, False], done)
+        out += list(zip(*released)) if released else []
+    by_env = {0: [], 1: []}
+    for obs, next_obs, action, ret, terminated, horizon in out:
+        by_env[int(obs[1])].append((float(obs[0]), float(next_obs[0]), int(action), float(ret), bool(terminated), horizon))
+    assert by_env[0] == [  # rewards 1, 2, 3, 4; the last two are what is left at the termination
+        (0.0, 3.0, 0, 1 + gamma * 2 + gamma**2 * 3, False, 3.0),
+        (1.0, 4.0, 1, 2 + gamma * 3 + gamma**2 * 4, True, 3.0),
+        (2.0, 4.0, 2, 3 + gamma * 4, True, 2.0),
+        (3.0, 4.0, 3, 4.0, True, 1.0),
+    ]
+    assert by_env[1] == [  # truncated after 2 steps: bootstraps from its final observation
+        (0.0, 2.0, 10, 2 + gamma * 4, False, 2.0),
+        (1.0, 2.0, 11, 4.0, False, 1.0),
+    ]
+
+
+def test_n_step_dqn_bootstraps_with_gamma_to_the_horizon_and_learns_the_chain():
+    cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
+                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, n_steps=3)  # fmt: skip
+    agent = train(make_vector_env([Chain]), cfg)
+    buf = agent.buffer
+    assert set(buf.horizon[: buf.size].tolist()) == {1.0, 2.0, 3.0}
+    env = Chain()
+    obs, _ = env.reset()
+    for _ in range(5):
+        obs, reward, terminated, _, _ = env.step(agent.act(obs))
+    assert terminated and reward == 1.0
+    state = buf.generator.get_state()
+    obs_b, actions, rewards, next_obs, terminated_b, horizon = buf.sample(cfg.batch_size)
+    buf.generator.set_state(state)  # the update draws the same batch
+    with torch.no_grad():
+        expected = rewards + 0.9**horizon * (1 - terminated_b) * agent.target(next_obs).gather(1, agent.q(next_obs).argmax(1, keepdim=True)).squeeze(1)
+        q_taken = agent.q(obs_b).gather(1, actions[:, None]).squeeze(1)
+    loss, _ = agent.update()
+    assert float(loss) == pytest.approx(F.smooth_l1_loss(q_taken, expected).item(), rel=1e-5)
 
 
 def test_checkpoint_round_trip_and_resume(tmp_path):
@@ -157,7 +208,7 @@ def test_update_is_torch_optim_on_the_td_loss(optimizer, kernel):
     state = agent.buffer.generator.get_state()
     batch = agent.buffer.sample(32)
     agent.buffer.generator.set_state(state)  # the update draws the same batch
-    b_obs, b_actions, b_rewards, b_next, b_terminated = batch
+    b_obs, b_actions, b_rewards, b_next, b_terminated, _ = batch
     with torch.no_grad():
         target = td_targets(b_rewards, agent.target(b_next), b_terminated, cfg.gamma, reference(b_next))
     loss = F.smooth_l1_loss(reference(b_obs).gather(1, b_actions[:, None]).squeeze(1), target)
@@ -202,7 +253,7 @@ def test_replay_buffer_ring_and_sampling():
     assert buf.size == 4 and sorted(buf.rewards.tolist()) == [2.0, 3.0, 4.0, 5.0]
     buf.add(np.full((3, 2), 9), np.full((3, 2), 10), [0, 1, 0], [9.0] * 3, [1.0] * 3)  # a vector env's step
     assert buf.size == 4 and buf.pos == 1 and sorted(buf.rewards.tolist()) == [5.0, 9.0, 9.0, 9.0]
-    obs, actions, rewards, next_obs, terminated = buf.sample(32)
+    obs, actions, rewards, next_obs, terminated, horizon = buf.sample(32)
     assert isinstance(obs, torch.Tensor) and obs.device == buf.device and obs.shape == (32, 2)
     assert torch.all(next_obs[:, 0] == obs[:, 0] + 1)
     restored = ReplayBuffer(4, 2, seed=1)
@@ -305,3 +356,63 @@ def test_auto_device_and_validation_once_per_interval():
     expected = "cuda" if torch.cuda.is_available() else "cpu"
     assert agent.device.type == agent.buffer.device.type == next(agent.q.parameters()).device.type == expected
     assert calls == [500, 1000]  # the final network is not validated a second time
+
+
+def test_validation_keeps_the_best_score_compared_element_by_element(tmp_path):
+    scores = iter([(1.0, -0.02, 3.0), (1.0, 0.0, 2.0), (0.0, 0.0, 9.0), (1.0, 0.0, 2.5)])
+    seen = []
+    cfg = DQNConfig(total_steps=2000, learning_starts=100, hidden_sizes=(8,), validation_interval=500)
+
+    def validate(agent):
+        seen.append(agent.step)
+        return next(scores)
+
+    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt", validate=validate)
+    assert seen == [500, 1000, 1500, 2000] and agent.best_score == (1.0, 0.0, 2.5)
+    assert best_checkpoint(tmp_path / "a.pt").name == "a_best.pt"
+    assert DQNAgent.load(tmp_path / "a_best.pt").step == 2000
+    assert as_score(-math.inf) is None and as_score(3) == (3.0,) and as_score([1, 2]) == (1.0, 2.0)
+
+
+def test_prioritized_replay_draws_by_priority_and_weights_the_bias_away():
+    buf = PrioritizedReplayBuffer(8, 2, seed=0, alpha=1.0, eps=0.0)
+    buf.add(np.zeros((4, 2)), np.ones((4, 2)), [0, 1, 0, 1], [0.0, 1.0, 2.0, 3.0], [0.0] * 4)
+    assert buf.priorities[:4].tolist() == [1.0] * 4  # new transitions: the largest priority so far
+    buf.update_priorities(torch.arange(4), torch.tensor([1.0, -1.0, 2.0, 4.0]))  # |TD error|
+    assert buf.max_priority.item() == 4.0
+    buf.add(np.zeros((1, 2)), np.ones((1, 2)), [0], [4.0], [0.0])
+    assert buf.priorities[4].item() == 4.0
+    counts = torch.bincount(buf.sample_indices(60_000), minlength=5).double()
+    assert torch.allclose(counts / counts.sum(), torch.tensor([1, 1, 2, 4, 4], dtype=torch.float64) / 12.0, atol=0.01)
+    weights = buf.importance_weights(torch.tensor([0, 3]), beta=1.0)  # (N P(i)) ** -1, over the batch's largest
+    assert weights.tolist() == pytest.approx([1.0, 0.25])
+    restored = PrioritizedReplayBuffer(8, 2, seed=5)
+    restored.load_state_dict(buf.state_dict())
+    assert torch.equal(restored.priorities, buf.priorities) and restored.max_priority.item() == 4.0
+    assert all(torch.equal(a, b) for a, b in zip(restored.sample(8), buf.sample(8)))
+
+
+def test_prioritized_dqn_update_is_the_importance_weighted_td_loss_and_learns_the_chain():
+    cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
+                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, prioritized_replay=True)  # fmt: skip
+    agent = train(make_vector_env([Chain]), cfg)
+    env = Chain()
+    obs, _ = env.reset()
+    for _ in range(5):
+        obs, reward, terminated, _, _ = env.step(agent.act(obs))
+    assert terminated and reward == 1.0
+    buf = agent.buffer
+    assert isinstance(buf, PrioritizedReplayBuffer) and len(set(buf.priorities[: buf.size].tolist())) > 10
+    state = buf.generator.get_state()
+    idx = buf.sample_indices(cfg.batch_size)
+    buf.generator.set_state(state)  # the update draws the same slots
+    obs_b, actions, rewards, next_obs, terminated_b, _ = buf.gather(idx)
+    weights = buf.importance_weights(idx, agent.priority_beta)
+    with torch.no_grad():
+        best = agent.q(next_obs).argmax(1, keepdim=True)
+        target = rewards + 0.9 * (1 - terminated_b) * agent.target(next_obs).gather(1, best).squeeze(1)
+        q_taken = agent.q(obs_b).gather(1, actions[:, None]).squeeze(1)
+        expected = (weights * F.smooth_l1_loss(q_taken, target, reduction="none")).mean()
+    loss, _ = agent.update()
+    assert float(loss) == pytest.approx(expected.item(), rel=1e-5)
+    assert torch.allclose(buf.priorities[idx], ((target - q_taken).abs() + cfg.priority_eps) ** cfg.priority_alpha)

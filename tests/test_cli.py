@@ -107,3 +107,31 @@ def test_validation_episode_seeds_are_other_episodes(tmp_path):
     assert not frames["evaluation"][metrics].equals(frames["validation"][metrics])
     with pytest.raises(Exception, match="episode_seeds = 'test' is invalid; allowed: one of 'evaluation', 'validation'"):
         ExperimentSpec(episode_seeds="test")
+
+
+def test_dqn_flag_sets_hyperparameters_of_the_trained_agent(tmp_path):
+    from hcdqn.agents.dqn import DQNAgent
+
+    args = ["train", "--steps", "300", "--episodes", "1", "--no-progress", "--no-plots", "--out", str(tmp_path),
+            "--dqn", "n_steps=3, hidden_sizes=[16,16], encoder=deep-sets"]  # fmt: skip
+    assert main(args) == 0
+    agent = DQNAgent.load(tmp_path / "cells" / "crosswalk-v0__dqn__svo45__seed0" / "agent.pt")
+    assert (agent.cfg.n_steps, tuple(agent.cfg.hidden_sizes), agent.cfg.encoder) == (3, (16, 16), "deep-sets")
+    assert agent.buffer.horizon[: agent.buffer.size].max() == 3.0
+
+
+def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_return():
+    from hcdqn.experiment import ExperimentSpec, validation_score
+
+    def score(spec, successes, collisions, mean_return):
+        episodes = [{"success": s, "collision": c} for s, c in zip(successes, collisions)]
+        return validation_score(spec, episodes, [mean_return] * len(episodes))
+
+    safety = ExperimentSpec(validation_score="safety", validation_min_success=0.75)
+    reckless = score(safety, [1, 1, 1, 0], [0, 0, 0, 1], 5.0)  # 75% success, a collision, the best return
+    safe = score(safety, [1, 1, 1, 0], [0, 0, 0, 0], 2.0)
+    stalled = score(safety, [1, 1, 0, 0], [0, 0, 0, 0], 9.0)  # below the success floor
+    assert safe > reckless > stalled
+    assert score(ExperimentSpec(), [1, 1, 1, 0], [0, 0, 0, 1], 5.0) == (5.0,)  # the default: the mean return
+    with pytest.raises(Exception, match="validation_score = 'bar' is invalid; allowed: one of 'return', 'safety'"):
+        ExperimentSpec(validation_score="bar")

@@ -25,6 +25,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from hcdqn.agents.pedestrian_encoders import ENCODERS, PedestrianSetEncoder, SetQNetwork
+from hcdqn.agents.replay import NStepWindow, PrioritizedReplayBuffer, ReplayBuffer
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, schema_of, setting
@@ -46,6 +47,7 @@ class DQNConfig(Settings):
     total_steps: int = setting(30_000, "int", 1, BIG, help="env steps, summed over vector envs")
     learning_rate: float = setting(5e-4, "float", 1e-12, 10.0)
     gamma: float = setting(0.99, "float", 0.0, 1.0)
+    n_steps: int = setting(1, "int", 1, 1000, help="n-step returns: bootstrap after n rewards (1: one-step DQN)")
     hidden_sizes: tuple[int, ...] = setting((128, 128), "ints", 1, 65_536)
     activation: str = setting("relu", "str", choices=tuple(ACTIVATIONS), help="sigmoid is the seed paper's")
     dueling: bool = setting(False, "bool", help="a value and an advantage head (Wang et al. 2016)")
@@ -60,6 +62,10 @@ class DQNConfig(Settings):
     sgd_momentum: float = setting(0.9, "float", 0.0, 1.0)
     loss: str = setting("huber", "str", choices=("huber", "mse"))
     buffer_size: int = setting(100_000, "int", 1, 10**9)
+    prioritized_replay: bool = setting(False, "bool", help="proportional prioritised replay (Schaul et al. 2016)")
+    priority_alpha: float = setting(0.6, "float", 0.0, 1.0, help="prioritised replay: priority = (|TD error| + eps) ** alpha")
+    priority_beta: float = setting(0.4, "float", 0.0, 1.0, help="prioritised replay: importance-weight exponent at the start, annealed to 1")
+    priority_eps: float = setting(1e-6, "float", 0.0, 1.0, help="prioritised replay: added to |TD error|")
     batch_size: int = setting(64, "int", 1, 10**6)
     learning_starts: int = setting(1_000, "int", 0, BIG)
     train_freq: int = setting(2, "int", 1, 10**6, help="env steps (per env) between training rounds; 2 chosen on validation episodes")
@@ -138,76 +144,15 @@ def make_q_network(input_dim: int, n_actions: int, cfg: DQNConfig, obs_dim: int 
     return SetQNetwork(encoder, head(encoder.width, n_actions, cfg.hidden_sizes, cfg.activation))
 
 
-class ReplayBuffer:
-    """A preallocated ring of transitions, as torch tensors on the learner's device (sampled
-    there, with no copy to or from the host on cuda). ``terminated`` excludes truncation, so
-    truncated transitions still bootstrap from their next observation. With `reward_terms` > 1,
-    each reward is a row of that many terms (the SVO-conditioned DQN stores r_ego and r_ped)."""
-
-    FIELDS = ("obs", "next_obs", "actions", "rewards", "terminated")
-
-    def __init__(
-        self, capacity: int, obs_dim: int, seed: int = 0, device: str | torch.device = "cpu", reward_terms: int = 1
-    ) -> None:
-        self.capacity, self.device = capacity, torch.device(device)
-        shapes = {"obs": (capacity, obs_dim), "next_obs": (capacity, obs_dim)}
-        if reward_terms > 1:
-            shapes["rewards"] = (capacity, reward_terms)
-        dtypes = {"actions": torch.int64}
-        for name in self.FIELDS:
-            setattr(self, name, torch.zeros(shapes.get(name, (capacity,)), dtype=dtypes.get(name, torch.float32), device=self.device))
-        # on the CPU, numpy views of the same memory: a transition is stored without a torch call
-        self._host = {name: getattr(self, name).numpy() for name in self.FIELDS} if self.device.type == "cpu" else None
-        self.pos = 0
-        self.size = 0
-        self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(seed)
-
-    def add(self, obs, next_obs, actions, rewards, terminated) -> None:
-        """Add a batch of transitions (one per env)."""
-        n = len(actions)
-        slots = (self.pos + np.arange(n)) % self.capacity
-        batch = {"obs": obs, "next_obs": next_obs, "actions": actions, "rewards": rewards, "terminated": terminated}
-        for name, values in batch.items():
-            if self._host is not None:
-                self._host[name][slots] = values
-            else:
-                getattr(self, name)[torch.as_tensor(slots, device=self.device)] = torch.as_tensor(
-                    np.asarray(values), dtype=getattr(self, name).dtype
-                ).to(self.device, non_blocking=True)
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, batch_size: int) -> tuple[torch.Tensor, ...]:
-        """(obs, actions, rewards, next_obs, terminated), uniformly with replacement."""
-        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator, device=self.device)
-        return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
-
-    def state_dict(self) -> dict:
-        n = self.size
-        return {
-            **{name: getattr(self, name)[:n].cpu().clone() for name in self.FIELDS},
-            "pos": self.pos,
-            "size": n,
-            "generator": self.generator.get_state(),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        n = state["size"]
-        for name in self.FIELDS:
-            getattr(self, name)[:n] = torch.as_tensor(state[name][:n]).to(self.device)
-        self.pos, self.size = state["pos"], n
-        self.generator.set_state(state["generator"])
-
-
-def td_targets(rewards, next_q_target, terminated, gamma, next_q_online=None) -> torch.Tensor:
-    """r + gamma * (1 - terminated) * Q_target(s', a*), a* = argmax of the online net (double DQN) or the target."""
+def td_targets(rewards, next_q_target, terminated, discount, next_q_online=None) -> torch.Tensor:
+    """r + discount * (1 - terminated) * Q_target(s', a*), a* = argmax of the online net (double
+    DQN) or the target; `discount` is gamma, or gamma ** horizon per transition (n-step)."""
     if next_q_online is not None:
         best = next_q_online.argmax(dim=1, keepdim=True)
         next_value = next_q_target.gather(1, best).squeeze(1)
     else:
         next_value = next_q_target.amax(dim=1)
-    return torch.addcmul(rewards, 1.0 - terminated, next_value, value=gamma)
+    return torch.addcmul(rewards, (1.0 - terminated) * discount, next_value)
 
 
 def epsilon_at(cfg: DQNConfig, step: int) -> float:
@@ -258,17 +203,27 @@ class DQNAgent:
         self.q_params = list(self.q.parameters())
         self.optimizer = make_optimizer(self.q_params, cfg)
         self.loss_fn = F.smooth_l1_loss if cfg.loss == "huber" else F.mse_loss
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS)
+        if cfg.prioritized_replay:
+            self.buffer = PrioritizedReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS,
+                                                  cfg.priority_alpha, cfg.priority_eps)  # fmt: skip
+        else:
+            self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS)
+        self.window: NStepWindow | None = None  # n-step returns: each env's last n transitions
         self._update_step = torch.compile(self._td_step) if cfg.compile else self._td_step
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0  # env steps so far
         self.updates = 0
         self.episodes = 0
-        self.best_score = -math.inf  # the best validation score so far
+        self.best_score: tuple | None = None  # the best validation score so far
 
     @property
     def epsilon(self) -> float:
         return epsilon_at(self.cfg, self.step)
+
+    @property
+    def priority_beta(self) -> float:
+        """The importance-weight exponent, annealed linearly from ``cfg.priority_beta`` to 1."""
+        return self.cfg.priority_beta + (1.0 - self.cfg.priority_beta) * min(1.0, self.step / self.cfg.total_steps)
 
     @property
     def input_dim(self) -> int:
@@ -276,15 +231,25 @@ class DQNAgent:
         return self.obs_dim
 
     def begin(self, n_envs: int) -> None:
-        """``train`` starts (or resumes) on `n_envs` envs."""
+        """``train`` starts (or resumes) on `n_envs` envs, each at the start of an episode."""
+        self.window = NStepWindow(n_envs, self.cfg.n_steps, self.cfg.gamma) if self.cfg.n_steps > 1 else None
 
     def remember(self, obs, next_obs, actions, rewards, terminated, infos: dict, done: np.ndarray) -> None:
         """Store one vector step (`next_obs` holds the true final observations)."""
-        self.buffer.add(obs, next_obs, actions, rewards, terminated)
+        self.store(obs, next_obs, actions, rewards, terminated, done)
 
-    def sample_batch(self) -> tuple[torch.Tensor, ...]:
-        """(inputs, actions, rewards, next inputs, terminated) for one update."""
-        return self.buffer.sample(self.cfg.batch_size)
+    def store(self, obs, next_obs, actions, rewards, terminated, done: np.ndarray) -> None:
+        """Into the buffer as they come, or through the n-step window."""
+        if self.window is None:
+            self.buffer.add(obs, next_obs, actions, rewards, terminated)
+            return
+        released = self.window.push(obs, next_obs, actions, rewards, terminated, done)
+        if released:
+            self.buffer.add(*released)
+
+    def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(inputs, actions, rewards, next inputs, terminated, horizon) of the buffer slots `idx`."""
+        return self.buffer.gather(idx)
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:
         """The Q-network's inputs for a batch of observations."""
@@ -307,22 +272,31 @@ class DQNAgent:
     def update(self) -> tuple[torch.Tensor, torch.Tensor]:
         """One gradient step on a sampled batch; returns (loss, Q of the taken actions) as tensors
         (nothing is copied to the host)."""
-        loss, q_taken = self._update_step(*self.sample_batch())
+        idx = self.buffer.sample_indices(self.cfg.batch_size)
+        prioritized = self.cfg.prioritized_replay
+        weights = self.buffer.importance_weights(idx, self.priority_beta) if prioritized else None
+        loss, q_taken, td_errors = self._update_step(*self.batch(idx), weights)
+        if prioritized:
+            self.buffer.update_priorities(idx, td_errors)
         self.updates += 1
         return loss, q_taken
 
-    def _td_step(self, obs, actions, rewards, next_obs, terminated) -> tuple[torch.Tensor, torch.Tensor]:
+    def _td_step(self, obs, actions, rewards, next_obs, terminated, horizon, weights=None) -> tuple[torch.Tensor, ...]:
         cfg = self.cfg
         with torch.no_grad():
             online_next = self.q(next_obs) if cfg.double_dqn else None
-            target = td_targets(rewards, self.target(next_obs), terminated, cfg.gamma, online_next)
+            discount = torch.pow(cfg.gamma, horizon) if cfg.n_steps > 1 else cfg.gamma
+            target = td_targets(rewards, self.target(next_obs), terminated, discount, online_next)
         q_taken = self.q(obs).gather(1, actions.unsqueeze(1)).squeeze(1)
-        loss = self.loss_fn(q_taken, target)
+        if weights is None:
+            loss = self.loss_fn(q_taken, target)
+        else:  # prioritised replay: importance-weighted
+            loss = (weights * self.loss_fn(q_taken, target, reduction="none")).mean()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.q_params, cfg.max_grad_norm, foreach=True)
         self.optimizer.step()
-        return loss.detach(), q_taken.detach()
+        return loss.detach(), q_taken.detach(), (target - q_taken).detach()
 
     def update_target(self) -> None:
         if self.cfg.target_update == "hard":
@@ -408,7 +382,7 @@ class DQNAgent:
         agent.target.load_state_dict(state["target"])
         agent.optimizer.load_state_dict(state["optimizer"])
         agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
-        agent.best_score = state.get("best_score", -math.inf)
+        agent.best_score = as_score(state.get("best_score"))
         agent.rng.bit_generator.state = state["rng"]["agent"]
         random.setstate(state["rng"]["python"])
         np.random.set_state(state["rng"]["numpy"])
@@ -442,7 +416,8 @@ def train(
     """Train on a vector env created with ``autoreset_mode=SAME_STEP``. Pass `agent` to resume.
 
     With `validate` (greedy episodes on seeds the final evaluation does not use, returning a
-    score such as the mean return) and ``validation_interval``, the best-scoring network so far
+    score: a number such as the mean return, or a tuple compared element by element) and
+    ``validation_interval``, the best-scoring network so far
     is saved next to the checkpoint as ``<name>_best.pt``; ``best_checkpoint`` finds it."""
     if agent is None:
         agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
@@ -524,9 +499,17 @@ def best_checkpoint(checkpoint_path: str | Path) -> Path:
     return best if best.exists() else path
 
 
-def _validate(agent: DQNAgent, validate: Callable[[DQNAgent], float], checkpoint_path) -> None:
-    score = float(validate(agent))
-    if score > agent.best_score:
+def as_score(score) -> tuple | None:
+    """A validation score as a tuple compared element by element (a number is a 1-tuple);
+    None (or an older checkpoint's -inf) for none yet."""
+    if score is None or score == -math.inf:
+        return None
+    return tuple(float(x) for x in score) if isinstance(score, (tuple, list)) else (float(score),)
+
+
+def _validate(agent: DQNAgent, validate: Callable[[DQNAgent], float | tuple], checkpoint_path) -> None:
+    score = as_score(validate(agent))
+    if agent.best_score is None or score > agent.best_score:
         agent.best_score = score
         if checkpoint_path:
             path = Path(checkpoint_path)

@@ -7,7 +7,10 @@ angle: at phi its reward is cos(phi) r_ego + sin(phi) r_ped, the number the env 
 returned had it run at phi. Each update draws an angle per sampled transition from
 ``svo_range_deg``, relabels the reward at that angle and bootstraps from Q(s', phi, .) at the
 same angle, so the target is exactly the DQN target of the env at phi. Only the behaviour
-policy differs, which Q-learning allows (it is off-policy).
+policy differs, which Q-learning allows (it is off-policy). With ``n_steps`` > 1 the stored
+terms are the n-step sums of r_ego and r_ped, and relabelling them is exact for the same
+reason (the sum is linear); the n-step return itself then follows the behaviour policy's
+actions, as n-step DQN always does.
 
 The env's observations and spaces are unchanged: the angle is this agent's input. In training
 each env acts at an angle drawn per episode; ``at_angle`` gives the greedy policy at one angle.
@@ -81,17 +84,18 @@ class SvoDQNAgent(DQNAgent):
         return self.rng.uniform(self.low_deg, self.high_deg, n)
 
     def begin(self, n_envs: int) -> None:
+        super().begin(n_envs)
         self.angles_deg = self._draw_angles(n_envs)
 
     def remember(self, obs, next_obs, actions, rewards, terminated, infos: dict, done: np.ndarray) -> None:
-        self.buffer.add(obs, next_obs, actions, step_reward_terms(infos, done), terminated)
+        self.store(obs, next_obs, actions, step_reward_terms(infos, done), terminated, done)
         if done.any():  # a new episode, a new angle
             self.angles_deg[done] = self._draw_angles(int(done.sum()))
 
-    def sample_batch(self) -> tuple[torch.Tensor, ...]:
-        obs, actions, terms, next_obs, terminated = self.buffer.sample(self.cfg.batch_size)
+    def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        obs, actions, terms, next_obs, terminated, horizon = self.buffer.gather(idx)
         u = torch.rand(len(actions), generator=self.buffer.generator, device=self.device)
         phi = torch.deg2rad(self.low_deg + (self.high_deg - self.low_deg) * u)
         condition = torch.stack((phi.cos(), phi.sin()), dim=1)
         rewards = (terms * condition).sum(dim=1)
-        return torch.cat((obs, condition), 1), actions, rewards, torch.cat((next_obs, condition), 1), terminated
+        return torch.cat((obs, condition), 1), actions, rewards, torch.cat((next_obs, condition), 1), terminated, horizon

@@ -3,10 +3,12 @@ torch.optim) against stable-baselines3's DQN, same network and hyperparameters, 
 (crosswalk-v0), same run. Needs the bench extra:
 pip install 'hcdqn[bench]'.
 
-    python benchmarks/bench_dqn_updates.py [--updates 3000] [--hidden 64,64] [--batch 64]
+    python benchmarks/bench_dqn_updates.py [--updates 3000] [--hidden 64,64] [--batch 64] [--encoder deep-sets]
 
 Two figures: (1) updates alone, on a buffer both filled with 2,000 random-action steps;
 (2) the whole training loop (env steps + one update per step after learning_starts).
+With ``--encoder deep-sets``, both put hcdqn's pedestrian set encoder under the MLP (SB3's
+features extractor); the Q head is plain for both (SB3 has no dueling head).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import torch
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNConfig, make_vector_env, train
 from hcdqn.errors import require_extra
+from bench_time_to_policy import sb3_policy_kwargs
 
 
 def ours(cfg: DQNConfig, updates: int) -> tuple[float, float]:
@@ -57,7 +60,7 @@ def sb3(cfg: DQNConfig, updates: int) -> tuple[float, float]:
             target_update_interval=target_interval,
             exploration_fraction=cfg.exploration_fraction,
             max_grad_norm=cfg.max_grad_norm,
-            policy_kwargs={"net_arch": list(cfg.hidden_sizes), "activation_fn": torch.nn.ReLU},
+            policy_kwargs=sb3_policy_kwargs(cfg),
             seed=cfg.seed,
             device="cpu",
             verbose=0,
@@ -81,6 +84,7 @@ def main() -> None:
     parser.add_argument("--hidden", default="64,64")
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--encoder", default="mlp", choices=("mlp", "deep-sets"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg = DQNConfig(
@@ -90,12 +94,14 @@ def main() -> None:
         double_dqn=False,  # SB3's DQN is vanilla
         target_update_interval=1000,
         buffer_size=50_000,
+        encoder=args.encoder,
     )
     rows = {"hcdqn": [], "stable-baselines3": []}
     for _ in range(args.repeats):  # interleaved, so machine noise hits both alike
         rows["hcdqn"].append(ours(cfg, args.updates))
         rows["stable-baselines3"].append(sb3(cfg, args.updates))
-    print(f"DQN gradient updates/s on crosswalk-v0, MLP {args.hidden}, batch {args.batch}, 1 torch thread, median of {args.repeats}")
+    network = f"MLP {args.hidden}" if args.encoder == "mlp" else f"{args.encoder} encoder, MLP {args.hidden}"
+    print(f"DQN gradient updates/s on crosswalk-v0, {network}, batch {args.batch}, 1 torch thread, median of {args.repeats}")
     print(f"  {'':20s} {'updates only':>14s} {'training loop':>14s}")
     med = {k: np.median(np.array(v), axis=0) for k, v in rows.items()}
     for name, (u, loop) in med.items():

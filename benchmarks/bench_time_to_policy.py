@@ -5,8 +5,10 @@ pip install 'hcdqn[bench]'.
 
     python benchmarks/bench_time_to_policy.py [--env crosswalk-v0] [--seeds 0,1] [--budget 100000]
 
-Both get the same env, network (MLP 128x128, ReLU), hyperparameters (hcdqn's defaults; SB3's DQN
-has no double DQN), epsilon schedule in absolute steps, and recipe (an experiment's defaults):
+Both get the same env, network (an experiment's default: the deep-sets pedestrian encoder, SB3's
+features extractor, then an MLP 128x128, ReLU), hyperparameters (an experiment's defaults; SB3's
+DQN has no double DQN and no dueling head, so it gets a plain one), epsilon schedule in absolute
+steps, and recipe (an experiment's defaults):
 every ``--check-every`` steps, greedy validation episodes (seeds 2,000,000 + i, timed) ranked by
 the experiment's ``validation_score`` keep the best network so far, which is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
@@ -26,6 +28,7 @@ import torch
 
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.agents.pedestrian_encoders import PedestrianSetEncoder
 from hcdqn.errors import require_extra
 from hcdqn.experiment import (
     EVAL_SEED_BASE, EXPERIMENT_DQN_DEFAULTS, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, run_episode,
@@ -34,6 +37,7 @@ from hcdqn.experiment import (
 from hcdqn.registration import BACKENDS
 
 SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
+NETWORK = {key: EXPERIMENT_DQN_DEFAULTS[key] for key in ("encoder", "dueling")}
 MAX_COLLISIONS, MIN_SUCCESS = 0.01, 0.95
 
 
@@ -105,7 +109,7 @@ class Run:
 
 def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int) -> Run:
     run = Run("hcdqn", env_id, config, episodes)
-    cfg = DQNConfig(total_steps=budget, seed=seed, validation_interval=check_every)
+    cfg = DQNConfig(**NETWORK, total_steps=budget, seed=seed, validation_interval=check_every)
     envs = make_vector_env([lambda: make_env(env_id, config)], asynchronous=BACKENDS[env_id] == "sumo")
 
     def validate(agent: DQNAgent) -> float:
@@ -142,6 +146,27 @@ class SB3Policy:
         return int(self.model.predict(obs, deterministic=True)[0])
 
 
+def sb3_policy_kwargs(cfg: DQNConfig) -> dict:
+    """SB3's ``policy_kwargs`` for hcdqn's network of `cfg`: its MLP, and a set encoder as SB3's
+    features extractor (SB3's Q-net puts the MLP on top of it). No dueling head: SB3 has none."""
+    kwargs = {"net_arch": list(cfg.hidden_sizes), "activation_fn": torch.nn.ReLU}
+    if cfg.encoder == "mlp":
+        return kwargs
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class SetFeatures(BaseFeaturesExtractor):
+        def __init__(self, observation_space, cfg: DQNConfig) -> None:
+            n = int(np.prod(observation_space.shape))
+            encoder = PedestrianSetEncoder(n, n, cfg.encoder, cfg.encoder_width, cfg.attention_heads)
+            super().__init__(observation_space, encoder.width)
+            self.encoder = encoder
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return self.encoder(obs)
+
+    return kwargs | {"features_extractor_class": SetFeatures, "features_extractor_kwargs": {"cfg": cfg}}
+
+
 def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int, time_limit: float) -> Run:
     require_extra("stable_baselines3", "bench")
     from stable_baselines3 import DQN
@@ -150,7 +175,7 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     run = Run("stable-baselines3", env_id, config, episodes)
-    cfg = DQNConfig()
+    cfg = DQNConfig(**NETWORK)
     steps = 5 * budget  # a step cap it does not reach within its time limit on these envs
     vec = SubprocVecEnv if BACKENDS[env_id] == "sumo" else DummyVecEnv
     env = make_vec_env(lambda: make_env(env_id, config), n_envs=1, seed=seed, vec_env_cls=vec,
@@ -160,7 +185,7 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
         batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma, n_steps=cfg.n_steps, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
         target_update_interval=cfg.target_update_interval, exploration_initial_eps=cfg.epsilon_start,
         exploration_final_eps=cfg.epsilon_end, exploration_fraction=cfg.exploration_fraction * budget / steps,
-        max_grad_norm=cfg.max_grad_norm, policy_kwargs={"net_arch": list(cfg.hidden_sizes), "activation_fn": torch.nn.ReLU},
+        max_grad_norm=cfg.max_grad_norm, policy_kwargs=sb3_policy_kwargs(cfg),
         seed=seed, device="cpu", verbose=0,
     )  # fmt: skip
 

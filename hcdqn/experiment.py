@@ -60,7 +60,11 @@ ANGLE_FREE_AGENTS = ("dqn-svo", "constant", "ttc", "yield", "native")
 TASK_SECTIONS = ("policy_frequency", "duration_s", "ego", "pedestrians", "observation", "action", "svo", "reward", "risk")
 EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i, the same for every cell
 # experiments checkpoint (with the replay buffer, for --resume) and validate every 10,000 steps
-EXPERIMENT_DQN_DEFAULTS = {"checkpoint_interval": 10_000, "save_buffer": True, "validation_interval": 10_000}
+# experiments run on hcdqn's observation layout, so they train the pedestrian set encoder with a
+# dueling head (chosen on validation episodes: experiments/recipe_search_2.toml); DQNConfig's own
+# default stays the flat MLP, which reads any Box observation
+EXPERIMENT_DQN_DEFAULTS = {"checkpoint_interval": 10_000, "save_buffer": True, "validation_interval": 10_000,
+                           "encoder": "deep-sets", "dueling": True}  # fmt: skip
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recipes, disjoint from both
 EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}

@@ -416,3 +416,16 @@ def test_prioritized_dqn_update_is_the_importance_weighted_td_loss_and_learns_th
     loss, _ = agent.update()
     assert float(loss) == pytest.approx(expected.item(), rel=1e-5)
     assert torch.allclose(buf.priorities[idx], ((target - q_taken).abs() + cfg.priority_eps) ** cfg.priority_alpha)
+
+
+def test_a_checkpoint_from_before_n_step_returns_still_loads(tmp_path):
+    """hcdqn-dqn-3 checkpoints written before n-step returns: no buffer horizon, a float best score."""
+    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden_sizes=(8,), save_buffer=True)
+    train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt")
+    state = torch.load(tmp_path / "a.pt", weights_only=False)
+    del state["buffer"]["horizon"], state["config"]["n_steps"]
+    state["best_score"] = -math.inf
+    torch.save(state, tmp_path / "old.pt")
+    loaded = DQNAgent.load(tmp_path / "old.pt")
+    assert loaded.best_score is None and loaded.cfg.n_steps == 1
+    assert loaded.buffer.size == 300 and torch.all(loaded.buffer.horizon[:300] == 1.0)

@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", help="a results folder")
 
     p = sub.add_parser("demo", help="the README's main job: egoistic vs prosocial DQN on crosswalk-v0")
-    p.add_argument("--steps", type=int, default=30_000, help="training env steps per DQN")
+    p.add_argument("--steps", type=int, default=12_000, help="training env steps per DQN (under a minute on 2 cores)")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per agent")
     p.add_argument("--out", default="results/demo")
     p.add_argument("--workers", type=int, default=2)

@@ -65,7 +65,7 @@ class DQNConfig(Settings):
     prioritized_replay: bool = setting(False, "bool", help="proportional prioritised replay (Schaul et al. 2016)")
     priority_alpha: float = setting(0.6, "float", 0.0, 1.0, help="prioritised replay: priority = (|TD error| + eps) ** alpha")
     priority_beta: float = setting(0.4, "float", 0.0, 1.0, help="prioritised replay: importance-weight exponent at the start, annealed to 1")
-    priority_eps: float = setting(1e-6, "float", 0.0, 1.0, help="prioritised replay: added to |TD error|")
+    priority_eps: float = setting(1e-6, "float", 1e-12, 1.0, help="prioritised replay: added to |TD error| (> 0: every transition can be drawn)")
     batch_size: int = setting(64, "int", 1, 10**6)
     learning_starts: int = setting(1_000, "int", 0, BIG)
     train_freq: int = setting(2, "int", 1, 10**6, help="env steps (per env) between training rounds; 2 chosen on validation episodes")

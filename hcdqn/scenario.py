@@ -161,7 +161,10 @@ def _parse_scenes(spec: Field, name: str, value: Any) -> dict:
     if value and sum(value.values()) <= 0:
         raise _fail(spec, name, value)
     for scene in value:
-        scenario_path(scene)  # a one-line error naming the scenes there are
+        try:
+            scenario_path(scene)  # a one-line error naming the scenes there are
+        except ConfigError as exc:
+            raise ConfigError(f"{name}.{scene}: {exc}") from None
     return {str(k): float(v) for k, v in value.items()}
 
 

@@ -56,15 +56,34 @@ class Chain(gym.Env):
         return self._obs(), 1.0 if done else -0.01, done, self.t >= 30, {}
 
 
-def test_dqn_learns_a_short_chain():
+def train_on_the_chain(**overrides) -> DQNAgent:
     cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
-                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1)  # fmt: skip
-    agent = train(make_vector_env([Chain]), cfg)
+                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, **overrides)  # fmt: skip
+    return train(make_vector_env([Chain]), cfg)
+
+
+def greedy_moves_to_the_end(agent: DQNAgent, limit: int = 7) -> int | None:
+    """Greedy steps from the chain's start to its (terminal, rewarded) end, or None within `limit`."""
     env = Chain()
     obs, _ = env.reset()
-    for _ in range(5):
+    for steps in range(1, limit + 1):
         obs, reward, terminated, _, _ = env.step(agent.act(obs))
-    assert terminated and reward == 1.0
+        if terminated:
+            return steps if reward == 1.0 else None
+    return None
+
+
+def peek(buffer: ReplayBuffer, draw):
+    """What `draw` samples from `buffer`, leaving its generator as it was (the next update draws the same)."""
+    state = buffer.generator.get_state()
+    drawn = draw()
+    buffer.generator.set_state(state)
+    return drawn
+
+
+def test_dqn_learns_a_short_chain():
+    agent = train_on_the_chain()
+    assert greedy_moves_to_the_end(agent) == 5
     assert agent.step >= 2500 and agent.updates > 0
 
 
@@ -117,19 +136,11 @@ def test_n_step_window_sums_rewards_and_releases_what_is_left_at_an_episode_end(
 
 
 def test_n_step_dqn_bootstraps_with_gamma_to_the_horizon_and_learns_the_chain():
-    cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
-                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, n_steps=3)  # fmt: skip
-    agent = train(make_vector_env([Chain]), cfg)
+    agent = train_on_the_chain(n_steps=3)
     buf = agent.buffer
     assert set(buf.horizon[: buf.size].tolist()) == {1.0, 2.0, 3.0}
-    env = Chain()
-    obs, _ = env.reset()
-    for _ in range(5):
-        obs, reward, terminated, _, _ = env.step(agent.act(obs))
-    assert terminated and reward == 1.0
-    state = buf.generator.get_state()
-    obs_b, actions, rewards, next_obs, terminated_b, horizon = buf.sample(cfg.batch_size)
-    buf.generator.set_state(state)  # the update draws the same batch
+    assert greedy_moves_to_the_end(agent) == 5
+    obs_b, actions, rewards, next_obs, terminated_b, horizon = peek(buf, lambda: buf.sample(agent.cfg.batch_size))
     with torch.no_grad():
         expected = rewards + 0.9**horizon * (1 - terminated_b) * agent.target(next_obs).gather(1, agent.q(next_obs).argmax(1, keepdim=True)).squeeze(1)
         q_taken = agent.q(obs_b).gather(1, actions[:, None]).squeeze(1)
@@ -205,9 +216,7 @@ def test_update_is_torch_optim_on_the_td_loss(optimizer, kernel):
     reference_opt = (torch.optim.Adam if optimizer == "adam" else torch.optim.SGD)(
         reference.parameters(), **({"lr": cfg.learning_rate} if optimizer == "adam" else {"lr": cfg.learning_rate, "momentum": 0.9})
     )
-    state = agent.buffer.generator.get_state()
-    batch = agent.buffer.sample(32)
-    agent.buffer.generator.set_state(state)  # the update draws the same batch
+    batch = peek(agent.buffer, lambda: agent.buffer.sample(32))
     b_obs, b_actions, b_rewards, b_next, b_terminated, _ = batch
     with torch.no_grad():
         target = td_targets(b_rewards, agent.target(b_next), b_terminated, cfg.gamma, reference(b_next))
@@ -225,20 +234,12 @@ def test_update_is_torch_optim_on_the_td_loss(optimizer, kernel):
 def test_dueling_network_learns_the_chain_like_a_plain_one():
     """The same chain and budget: both reach the end greedily, and the dueling Q-values have the
     form V + A - mean(A)."""
-    env = Chain()
     results = {}
     for dueling in (False, True):
-        cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
-                        exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, dueling=dueling)  # fmt: skip
-        agent = train(make_vector_env([Chain]), cfg)
-        obs, _ = env.reset()
-        for steps in range(1, 8):
-            obs, reward, terminated, _, _ = env.step(agent.act(obs))
-            if terminated:
-                break
-        results[dueling] = (terminated, steps, agent.q_values(np.eye(6, dtype=np.float32)))
-    assert results[False][:2] == results[True][:2] == (True, 5)  # five moves right, no wasted step
-    plain, dueling_q = results[False][2], results[True][2]
+        agent = train_on_the_chain(dueling=dueling)
+        results[dueling] = (greedy_moves_to_the_end(agent), agent.q_values(np.eye(6, dtype=np.float32)))
+    assert results[False][0] == results[True][0] == 5  # five moves right, no wasted step
+    plain, dueling_q = results[False][1], results[True][1]
     assert np.all(dueling_q[:5, 1] > dueling_q[:5, 0]) and np.all(plain[:5, 1] > plain[:5, 0])
     net = DuelingQNetwork(6, 2, (32,))
     x = torch.eye(6)
@@ -393,19 +394,12 @@ def test_prioritized_replay_draws_by_priority_and_weights_the_bias_away():
 
 
 def test_prioritized_dqn_update_is_the_importance_weighted_td_loss_and_learns_the_chain():
-    cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
-                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, prioritized_replay=True)  # fmt: skip
-    agent = train(make_vector_env([Chain]), cfg)
-    env = Chain()
-    obs, _ = env.reset()
-    for _ in range(5):
-        obs, reward, terminated, _, _ = env.step(agent.act(obs))
-    assert terminated and reward == 1.0
+    agent = train_on_the_chain(prioritized_replay=True)
+    cfg = agent.cfg
+    assert greedy_moves_to_the_end(agent) == 5
     buf = agent.buffer
     assert isinstance(buf, PrioritizedReplayBuffer) and len(set(buf.priorities[: buf.size].tolist())) > 10
-    state = buf.generator.get_state()
-    idx = buf.sample_indices(cfg.batch_size)
-    buf.generator.set_state(state)  # the update draws the same slots
+    idx = peek(buf, lambda: buf.sample_indices(cfg.batch_size))
     obs_b, actions, rewards, next_obs, terminated_b, _ = buf.gather(idx)
     weights = buf.importance_weights(idx, agent.priority_beta)
     with torch.no_grad():

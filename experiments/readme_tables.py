@@ -9,6 +9,7 @@ cell "collisions [Wilson 95%] / success / ego travel time", over every folder gi
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -64,9 +65,16 @@ def scene_tables(folders: list[Path]) -> str:
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--by-scene"]:
-        print(scene_tables([Path(a) for a in sys.argv[2:]]))
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--by-scene", action="store_true", help="one table per env, a row per scene")
+    parser.add_argument("folders", nargs="+", type=Path, help="results folders, each with a summary.csv")
+    args = parser.parse_args()
+    missing = [str(f) for f in args.folders if not (f / "summary.csv").is_file()]
+    if missing:
+        sys.exit(f"readme_tables: no summary.csv in {', '.join(missing)}; allowed: results folders of hcdqn run or compare")
+    if args.by_scene:
+        print(scene_tables(args.folders))
     else:
-        for arg in sys.argv[1:]:
-            print(table(Path(arg)))
+        for folder in args.folders:
+            print(table(folder))
             print()

@@ -70,6 +70,7 @@ RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recip
 EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}
 VALIDATION_SCORES = ("return", "safety")
 DEFAULT_SCENE = "default"  # the scenario column of an env's own default scene
+ANGLE_BLOCK = 16  # dqn-svo evaluates its angles together in blocks of this many rows (evaluate_at_angles)
 
 
 @dataclass(frozen=True)
@@ -375,21 +376,76 @@ def make_rule(agent: str, resolved: dict):
     return RULES[agent](resolved)
 
 
-def run_episode(env: gym.Env, policy, seed: int, trajectory: list | None = None, visits=None, discretiser=None) -> dict:
+def run_episode(env: gym.Env, policy, seed: int) -> dict:
+    """One episode of `policy` from ``reset(seed)``; its metrics."""
     obs, info = env.reset(seed=seed)
     done = False
     while not done:
-        action = policy.act(obs)
-        if visits is not None:
-            visits[discretiser.state(obs), action] += 1
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
         done = terminated or truncated
-        if trajectory is not None:  # one row per pedestrian (or one without) per policy step
-            snap = crossing_env(env).last_snapshot
+    return info["metrics"]
+
+
+class _EvaluationRun:
+    """One env's evaluation episodes: their metrics, the first one's trajectory (a row per
+    pedestrian, or one without, per policy step) and the state-action visit counts."""
+
+    def __init__(self, env: gym.Env, tag: str) -> None:
+        self.env, self.tag = env, tag
+        self.discretiser = StateDiscretiser(crossing_env(env).config)
+        self.visits = np.zeros((self.discretiser.n_states, int(env.action_space.n)), dtype=np.int64)
+        self.results, self.trajectory = [], []
+        self.obs = None
+
+    def reset(self, seed: int) -> None:
+        self.obs, _ = self.env.reset(seed=seed)
+
+    def step(self, action: int) -> bool:
+        """One policy step; True when the episode ended."""
+        self.visits[self.discretiser.state(self.obs), action] += 1
+        self.obs, _, terminated, truncated, info = self.env.step(action)
+        if not self.results:
+            snap = crossing_env(self.env).last_snapshot
             ego = {"time_s": snap.time_s, "ego_s": snap.ego.s, "ego_speed": snap.ego.speed}
             rows = [{**ego, "ped": p.id, "ped_s": snap.ego.s + p.lon, "ped_lat": p.lat} for p in snap.pedestrians]
-            trajectory += rows or [{**ego, "ped": "", "ped_s": math.nan, "ped_lat": math.nan}]
-    return info["metrics"]
+            self.trajectory += rows or [{**ego, "ped": "", "ped_s": math.nan, "ped_lat": math.nan}]
+        if terminated or truncated:
+            self.results.append(info["metrics"])
+        return terminated or truncated
+
+    def save(self, cell_dir: Path) -> None:
+        pd.DataFrame(self.trajectory).to_csv(cell_dir / f"trajectory_{self.tag}.csv", index=False)
+        np.save(cell_dir / f"eval_visits_{self.tag}.npy", self.visits)
+
+
+def _evaluate_lockstep(act: Callable[[list[int], np.ndarray], np.ndarray], runs: list[_EvaluationRun], episodes: int,
+                       seed_base: int) -> None:  # fmt: skip
+    """`episodes` episodes on every run's env (episode i: seed `seed_base` + i), the envs stepped
+    together: `act(indices, observations)` acts for the runs still going, in one call."""
+    for run in runs:
+        run.reset(seed_base)
+    active = list(range(len(runs)))
+    while active:
+        actions = act(active, np.stack([runs[k].obs for k in active]))
+        for k, action in zip(list(active), actions):
+            run = runs[k]
+            if run.step(int(action)):
+                if len(run.results) < episodes:
+                    run.reset(seed_base + len(run.results))
+                else:
+                    active.remove(k)
+
+
+def _evaluation_runs(
+    env_id: str, configs: list[dict], tags: list[str], native: bool, video_dir: Path | None, cleanup: contextlib.ExitStack
+) -> list[_EvaluationRun]:
+    """An env per config (`video_dir` records each one's first episode), closed by `cleanup`."""
+    runs = []
+    for config, tag in zip(configs, tags):
+        env = make_env(env_id, config, native, render_mode="rgb_array" if video_dir else None)
+        cleanup.callback(env.close)
+        runs.append(_EvaluationRun(record_video(env, video_dir, episodes=1, name_prefix=tag) if video_dir else env, tag))
+    return runs
 
 
 def evaluate(
@@ -399,22 +455,43 @@ def evaluate(
     """Greedy evaluation over the shared evaluation seeds (episode i: `seed_base` + i); `video_dir`
     records the first episode; `cell_dir` gets its trajectory and visit counts, named by `tag`
     (the env id by default)."""
-    tag = tag or env_id
-    env = make_env(env_id, config, native, render_mode="rgb_array" if video_dir else None)
-    if video_dir:
-        env = record_video(env, video_dir, episodes=1, name_prefix=tag)
-    try:
-        discretiser = StateDiscretiser(crossing_env(env).config)
-        visits = np.zeros((discretiser.n_states, int(env.action_space.n)), dtype=np.int64)
-        results, trajectory = [], []
-        for i in range(episodes):
-            results.append(run_episode(env, policy, seed_base + i, trajectory if i == 0 else None, visits, discretiser))
-    finally:
-        env.close()
+    with contextlib.ExitStack() as cleanup:
+        (run,) = _evaluation_runs(env_id, [config], [tag or env_id], native, video_dir, cleanup)
+        _evaluate_lockstep(lambda _, obs: [policy.act(obs[0])], [run], episodes, seed_base)
     if cell_dir is not None:
-        pd.DataFrame(trajectory).to_csv(cell_dir / f"trajectory_{tag}.csv", index=False)
-        np.save(cell_dir / f"eval_visits_{tag}.npy", visits)
-    return results
+        run.save(cell_dir)
+    return run.results
+
+
+def evaluate_at_angles(
+    agent: SvoDQNAgent, env_id: str, config: dict, angles: tuple[float, ...], episodes: int, cell_dir: Path | None = None,
+    video_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE, tags: list[str] | None = None,
+) -> list[list[dict]]:
+    """dqn-svo's greedy evaluation at every angle of `angles` at once: an env per angle, stepped
+    together, with one forward pass per step for all of them (highway-env only: libsumo runs
+    one simulation per process).
+
+    The network always sees blocks of ``ANGLE_BLOCK`` rows (padded): a matrix product's last
+    bits depend on its number of rows (up to 1e-6 on Q here), enough to flip a near-tie, so a
+    fixed block keeps each angle's episodes the same whichever angles are evaluated with it.
+    They can differ from a one-observation ``act`` in such ties (2 of 500 episodes in a check)."""
+    angles = np.asarray(angles, dtype=np.float64)
+    tags = tags or [f"{env_id}_svo{a:g}" for a in angles]
+
+    def act(active: list[int], obs: np.ndarray) -> np.ndarray:
+        rows = -(-len(active) // ANGLE_BLOCK) * ANGLE_BLOCK
+        padded_obs, padded_angles = np.zeros((rows, obs.shape[1]), dtype=np.float32), np.zeros(rows)
+        padded_obs[: len(active)], padded_angles[: len(active)] = obs, angles[active]
+        blocks = range(0, rows, ANGLE_BLOCK)
+        actions = [agent.at_angle(padded_angles[i : i + ANGLE_BLOCK]).act(padded_obs[i : i + ANGLE_BLOCK]) for i in blocks]
+        return np.concatenate(actions)[: len(active)]
+
+    with contextlib.ExitStack() as cleanup:
+        runs = _evaluation_runs(env_id, [env_config(env_id, config, a) for a in angles], tags, False, video_dir, cleanup)
+        _evaluate_lockstep(act, runs, episodes, seed_base)
+    for run in runs if cell_dir is not None else ():
+        run.save(cell_dir)
+    return [run.results for run in runs]
 
 
 # -- one cell ------------------------------------------------------------------
@@ -461,10 +538,13 @@ def evaluate_cell(
     native, rows = cell.agent == "native", []
     base_tag = f"{env_id}_{scene}" if tag_scene else env_id
     if cell.agent == "dqn-svo":
-        for angle in cell.angles:
-            tag = f"{base_tag}_svo{angle:g}" if len(cell.angles) > 1 else base_tag
-            results = evaluate(policy.at_angle(angle), env_id, env_config(env_id, config, angle), episodes, native,
-                               cell_dir, video_dir, seed_base, tag)  # fmt: skip
+        tags = [f"{base_tag}_svo{angle:g}" if len(cell.angles) > 1 else base_tag for angle in cell.angles]
+        if BACKENDS[env_id] == "sumo":  # one simulation per process: an angle at a time
+            per_angle = [evaluate(policy.at_angle(angle), env_id, env_config(env_id, config, angle), episodes, native,
+                                  cell_dir, video_dir, seed_base, tag) for angle, tag in zip(cell.angles, tags)]  # fmt: skip
+        else:
+            per_angle = evaluate_at_angles(policy, env_id, config, cell.angles, episodes, cell_dir, video_dir, seed_base, tags)
+        for angle, results in zip(cell.angles, per_angle):
             rows += cell.episode_rows(env_id, results, angle, run_id, scene)
         return rows
     results = evaluate(policy, env_id, env_config(env_id, config, cell.svo_deg), episodes, native, cell_dir, video_dir,

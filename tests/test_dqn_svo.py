@@ -11,7 +11,7 @@ from hcdqn.agents.dqn import DQNAgent, DQNConfig, ReplayBuffer, make_vector_env,
 from hcdqn.agents.dqn_svo import SvoDQNAgent, return_at, step_reward_terms
 from hcdqn.engines import run_experiment
 from hcdqn.errors import ConfigError
-from hcdqn.experiment import ExperimentSpec, evaluate_run, make_env, run_episode
+from hcdqn.experiment import EVAL_SEED_BASE, ExperimentSpec, env_config, evaluate, evaluate_at_angles, evaluate_run, make_env, run_episode
 
 
 class Fork(gym.Env):
@@ -141,3 +141,28 @@ def test_a_sweep_trains_dqn_svo_once_and_simulates_a_rule_once(tmp_path):
 def test_an_env_without_the_two_reward_terms_is_refused_in_one_line():
     with pytest.raises(ConfigError, match=r"needs info\['r_ego'\] and info\['r_ped'\]"):
         step_reward_terms({"r_ego": np.zeros(1)}, np.zeros(1, dtype=bool))
+
+
+def test_evaluating_every_angle_at_once_gives_the_episodes_of_each_angle_on_its_own(tmp_path):
+    env = make_env("crosswalk-v0", {})
+    agent = SvoDQNAgent(env.observation_space, env.action_space, DQNConfig(hidden_sizes=(16,)))
+    env.close()
+    with torch.no_grad():  # full throttle while cos phi is large, full brake while sin phi is
+        for layer in (agent.q[0], agent.q[2]):
+            layer.weight.zero_(), layer.bias.zero_()
+        agent.q[0].weight[0, -1] = agent.q[0].weight[1, -2] = 1.0  # hidden units: sin phi, cos phi
+        agent.q[2].weight[0, 0] = agent.q[2].weight[5, 1] = 1.0  # -6 m/s^2 on sin phi, +2 m/s^2 on cos phi
+    angles = (-45.0, 0.0, 90.0)
+    for folder in ("together", "alone"):
+        (tmp_path / folder).mkdir()
+    together = evaluate_at_angles(agent, "crosswalk-v0", {}, angles, 3, tmp_path / "together")
+    for angle, results in zip(angles, together):
+        alone = evaluate(agent.at_angle(angle), "crosswalk-v0", env_config("crosswalk-v0", {}, angle), 3, cell_dir=tmp_path / "alone",
+                         tag=f"crosswalk-v0_svo{angle:g}")  # fmt: skip
+        assert results == alone
+        with make_env("crosswalk-v0", env_config("crosswalk-v0", {}, angle)) as env:  # one episode at a time
+            assert results == [run_episode(env, agent.at_angle(angle), EVAL_SEED_BASE + i) for i in range(3)]
+        name = f"trajectory_crosswalk-v0_svo{angle:g}.csv"
+        assert (tmp_path / "together" / name).read_text() == (tmp_path / "alone" / name).read_text()
+    lengths = [m["episode_length_s"] for results in together for m in results]
+    assert len(set(lengths)) > 1  # the envs end their episodes at different steps

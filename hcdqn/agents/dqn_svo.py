@@ -70,10 +70,11 @@ class SvoDQNAgent(DQNAgent):
     def input_dim(self) -> int:
         return self.obs_dim + 2
 
-    def at_angle(self, angle_deg: float) -> SvoDQNAgent:
-        """The greedy policy at `angle_deg` (a view sharing this agent's networks)."""
+    def at_angle(self, angle_deg: float | np.ndarray) -> SvoDQNAgent:
+        """The greedy policy at `angle_deg` (a view sharing this agent's networks); given an angle
+        per row, it acts on a batch of observations, each at its own angle."""
         view = copy.copy(self)
-        view.angles_deg = np.array([angle_deg], dtype=np.float64)
+        view.angles_deg = np.atleast_1d(np.asarray(angle_deg, dtype=np.float64))
         return view
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:

@@ -3,12 +3,12 @@ SVO-conditioned DQN per seed for every angle (``dqn-svo``); then the issue's goa
 the evaluation rows.
 
     python benchmarks/bench_svo_sweep.py [--spec experiments/svo_sweep.toml] [--out results/svo_bench]
-        [--envs crosswalk-v0] [--steps 150000] [--svo ...] [--per-angle-svo 0,45,90] [--workers 2]
+        [--envs crosswalk-v0] [--steps 150000] [--svo ...] [--per-angle-svo 0,45,90] [--halves dqn-svo] [--workers 2]
 
 Each half is an ordinary experiment (``OUT/dqn``, ``OUT/dqn-svo``), resumable with ``--resume``
 (a resumed half's time then counts only what ran after the resume). ``--per-angle-svo`` trains
 the per-angle DQNs at fewer angles (goals 1 and 3 need only 0, 45 and 90 deg of them); the cost
-goal is then not measured. Goals:
+goal is then not measured; ``--halves dqn-svo`` runs the conditioned half alone (goal 3). Goals:
   1. at 0, 45 and 90 deg the conditioned model's collision rate lies in the per-angle DQN's
      Wilson 95% interval and its success rate within 3 points (episodes pooled over seeds);
   2. the conditioned sweep costs at most 1/5 of the per-angle sweep's wall time;
@@ -94,9 +94,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, help="training steps; default: the spec's")
     parser.add_argument("--svo", help="comma-separated angles of both halves; default: the spec's")
     parser.add_argument("--per-angle-svo", help="comma-separated angles of the per-angle half; default: --svo")
+    parser.add_argument("--halves", default="dqn,dqn-svo", help="comma-separated: dqn (per angle), dqn-svo (conditioned)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args()
+    halves = args.halves.split(",")
+    if not halves or set(halves) - {"dqn", "dqn-svo"}:
+        parser.error(f"--halves = {args.halves!r} is invalid; allowed: dqn, dqn-svo or both, comma-separated")
     spec = load_spec(args.spec)
     angles = args.svo and [float(a) for a in args.svo.split(",")]
     changes = {k: v for k, v in {"envs": args.envs and args.envs.split(","), "train_steps": args.steps, "svo": angles}.items() if v}
@@ -106,7 +110,7 @@ def main() -> None:
     times_path = out / "wall_s.json"
     times = json.loads(times_path.read_text()) if args.resume and times_path.exists() else {}
     frames = []
-    for agent in ("dqn", "dqn-svo"):
+    for agent in [a for a in ("dqn", "dqn-svo") if a in halves]:
         half = dataclasses.replace(spec, name=f"{spec.name}_{agent}", agents=[agent])
         if agent == "dqn" and args.per_angle_svo:
             half = dataclasses.replace(half, svo=[float(a) for a in args.per_angle_svo.split(",")])
@@ -121,9 +125,9 @@ def main() -> None:
     combine(out, frames)
     with pd.option_context("display.width", 200, "display.max_rows", 100):
         print(table.round(4).to_string(index=False))
-    if args.per_angle_svo:
-        print("cost: not measured (the per-angle half ran at fewer angles)")
-    for text, ok in check_goals(table, times, same_angles=not args.per_angle_svo):
+    if args.per_angle_svo or len(halves) < 2:
+        print("cost: not measured (the per-angle half ran at fewer angles, or not at all)")
+    for text, ok in check_goals(table, times, same_angles=not args.per_angle_svo and len(halves) == 2):
         print(f"  [{'met' if ok else 'NOT met'}] {text}")
 
 

@@ -99,7 +99,7 @@ def main() -> None:
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args()
     halves = args.halves.split(",")
-    if not halves or set(halves) - {"dqn", "dqn-svo"}:
+    if set(halves) - {"dqn", "dqn-svo"}:
         parser.error(f"--halves = {args.halves!r} is invalid; allowed: dqn, dqn-svo or both, comma-separated")
     spec = load_spec(args.spec)
     angles = args.svo and [float(a) for a in args.svo.split(",")]

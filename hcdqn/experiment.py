@@ -468,8 +468,8 @@ def evaluate_at_angles(
     video_dir: Path | None = None, seed_base: int = EVAL_SEED_BASE, tags: list[str] | None = None,
 ) -> list[list[dict]]:
     """dqn-svo's greedy evaluation at every angle of `angles` at once: an env per angle, stepped
-    together, with one forward pass per step for all of them (highway-env only: libsumo runs
-    one simulation per process).
+    together, with one forward pass per step for all of them. On SUMO, which runs one libsumo
+    simulation per process, an angle at a time (``evaluate``).
 
     The network always sees blocks of ``ANGLE_BLOCK`` rows (padded): a matrix product's last
     bits depend on its number of rows (up to 1e-6 on Q here), enough to flip a near-tie, so a
@@ -477,6 +477,9 @@ def evaluate_at_angles(
     They can differ from a one-observation ``act`` in such ties (2 of 500 episodes in a check)."""
     angles = np.asarray(angles, dtype=np.float64)
     tags = tags or [f"{env_id}_svo{a:g}" for a in angles]
+    if BACKENDS[env_id] == "sumo":
+        return [evaluate(agent.at_angle(angle), env_id, env_config(env_id, config, angle), episodes, False, cell_dir,
+                         video_dir, seed_base, tag) for angle, tag in zip(angles, tags)]  # fmt: skip
 
     def act(active: list[int], obs: np.ndarray) -> np.ndarray:
         rows = -(-len(active) // ANGLE_BLOCK) * ANGLE_BLOCK
@@ -539,11 +542,7 @@ def evaluate_cell(
     base_tag = f"{env_id}_{scene}" if tag_scene else env_id
     if cell.agent == "dqn-svo":
         tags = [f"{base_tag}_svo{angle:g}" if len(cell.angles) > 1 else base_tag for angle in cell.angles]
-        if BACKENDS[env_id] == "sumo":  # one simulation per process: an angle at a time
-            per_angle = [evaluate(policy.at_angle(angle), env_id, env_config(env_id, config, angle), episodes, native,
-                                  cell_dir, video_dir, seed_base, tag) for angle, tag in zip(cell.angles, tags)]  # fmt: skip
-        else:
-            per_angle = evaluate_at_angles(policy, env_id, config, cell.angles, episodes, cell_dir, video_dir, seed_base, tags)
+        per_angle = evaluate_at_angles(policy, env_id, config, cell.angles, episodes, cell_dir, video_dir, seed_base, tags)
         for angle, results in zip(cell.angles, per_angle):
             rows += cell.episode_rows(env_id, results, angle, run_id, scene)
         return rows

@@ -31,15 +31,20 @@ class Fork(gym.Env):
         return np.ones(2, dtype=np.float32), r_ego, True, False, {"r_ego": r_ego, "r_ped": r_ped}
 
 
-def test_one_network_learns_the_best_action_of_each_angle():
+@pytest.mark.parametrize("svo_q", ["mixed", "per-term"])
+def test_one_network_learns_the_best_action_of_each_angle(svo_q):
     cfg = DQNConfig(total_steps=1500, learning_starts=100, hidden_sizes=(32,), learning_rate=3e-3, train_freq=1,
-                    target_update_interval=50, exploration_fraction=0.5, svo_range_deg=[-10.0, 90.0])  # fmt: skip
+                    target_update_interval=50, exploration_fraction=0.5, svo_range_deg=[-10.0, 90.0], svo_q=svo_q)  # fmt: skip
     envs = make_vector_env([Fork])
     agent = train(envs, cfg, agent=SvoDQNAgent(envs.single_observation_space, envs.single_action_space, cfg))
     obs = np.ones(2, dtype=np.float32)
     assert [agent.at_angle(angle).act(obs) for angle in (0.0, 45.0, 90.0)] == [0, 2, 1]
     q = agent.at_angle(45.0).q_values(obs)[0]
     assert q[2] == pytest.approx(0.6 * math.sqrt(2), abs=0.1)  # the mixed reward, learned
+    if svo_q == "per-term":  # each term learned on its own: (r_ego, r_ped) of every action
+        with torch.no_grad():
+            terms = agent.q.terms(torch.as_tensor(agent.at_angle(45.0).inputs(obs[None])))[0]
+        assert terms.T.tolist() == [pytest.approx(list(t), abs=0.1) for t in Fork.TERMS]
 
 
 def _vector_rollout(angle_deg: float, actions: list[int]):
@@ -84,6 +89,27 @@ def test_relabelled_targets_equal_the_targets_of_an_env_run_at_that_angle():
         direct = td_targets(ref_rewards, agent.target(torch.cat((ref_next, condition), 1)), ref_terminated, cfg.gamma,
                             agent.q(torch.cat((ref_next, condition), 1)))  # fmt: skip
     assert torch.allclose(relabelled, direct, atol=1e-5)
+
+
+def test_per_term_targets_mixed_at_the_angle_are_the_mixed_target():
+    """svo_q = "per-term": cos phi target_ego + sin phi target_ped is the DQN target at phi of the
+    same network's Q (r_phi + gamma Q(s', phi, a*)), on stored crosswalk transitions."""
+    cfg = DQNConfig(batch_size=64, hidden_sizes=(16,), svo_q="per-term", seed=3)
+    space = make_env("crosswalk-v0", {}).observation_space
+    agent = SvoDQNAgent(space, gym.spaces.Discrete(6), cfg)
+    actions = list(np.random.default_rng(1).choice([0, 3, 4, 5, 5, 5], 200))
+    for obs, nxt, act, _, term, infos, done in _vector_rollout(0.0, actions):
+        agent.remember(obs, nxt, act, None, term, infos, done)
+    with torch.no_grad():
+        agent.q.net[-1].bias.normal_()  # Q_ego and Q_ped of the next states far from 0
+        agent.target.load_state_dict(agent.q.state_dict())
+        every = torch.arange(agent.buffer.size)
+        inputs, actions_t, terms, next_inputs, terminated, horizon = agent.batch(every)
+        _, q_taken, td_errors = agent.td_loss(inputs, actions_t, terms, next_inputs, terminated, horizon)
+        mixed_reward = (terms * inputs[:, -2:]).sum(dim=1)
+        direct = td_targets(mixed_reward, agent.target(next_inputs), terminated, cfg.gamma, agent.q(next_inputs))
+    assert terminated.any() and not terminated.all() and len(set(inputs[:, -1].tolist())) > 1
+    assert torch.allclose(q_taken + td_errors, direct, atol=1e-5)
 
 
 def test_reward_terms_of_an_ended_episode_come_from_its_final_info():

@@ -90,6 +90,8 @@ class DQNConfig(Settings):
     validation_interval: int = setting(0, "int", 0, BIG, help="env steps between greedy validations; 0 = none")
     svo_range_deg: list[float] = setting([-45.0, 90.0], "range", -90.0, 90.0,
                                          help="dqn-svo: the angles it learns, drawn uniformly per transition and per episode")  # fmt: skip
+    svo_q: str = setting("mixed", "str", choices=("mixed", "per-term"),
+                         help="dqn-svo: one Q-value per action for the mixed reward, or one per action and reward term, Q = cos phi Q_ego + sin phi Q_ped (Abels et al. 2019)")  # fmt: skip
 
     def check(self) -> None:
         if self.batch_size > self.buffer_size:
@@ -196,8 +198,8 @@ class DQNAgent:
         self.obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         self.device = resolve_device(cfg.device)
         seed_everything(cfg.seed)
-        self.q = make_q_network(self.input_dim, self.n_actions, cfg, self.obs_dim).to(self.device)
-        self.target = make_q_network(self.input_dim, self.n_actions, cfg, self.obs_dim).to(self.device)
+        self.q = self.make_network().to(self.device)
+        self.target = self.make_network().to(self.device)
         self.target.load_state_dict(self.q.state_dict())
         self.target.requires_grad_(False)
         self.q_params = list(self.q.parameters())
@@ -229,6 +231,10 @@ class DQNAgent:
     def input_dim(self) -> int:
         """The Q-network's input width."""
         return self.obs_dim
+
+    def make_network(self) -> nn.Module:
+        """A Q-network of this agent's shape (the online one and the target)."""
+        return make_q_network(self.input_dim, self.n_actions, self.cfg, self.obs_dim)
 
     def begin(self, n_envs: int) -> None:
         """``train`` starts (or resumes) on `n_envs` envs, each at the start of an episode."""
@@ -281,22 +287,29 @@ class DQNAgent:
         self.updates += 1
         return loss, q_taken
 
-    def _td_step(self, obs, actions, rewards, next_obs, terminated, horizon, weights=None) -> tuple[torch.Tensor, ...]:
-        cfg = self.cfg
+    def discount(self, horizon: torch.Tensor) -> torch.Tensor | float:
+        """gamma, or gamma ** horizon per transition (n-step)."""
+        return torch.pow(self.cfg.gamma, horizon) if self.cfg.n_steps > 1 else self.cfg.gamma
+
+    def td_loss(self, obs, actions, rewards, next_obs, terminated, horizon, weights=None) -> tuple[torch.Tensor, ...]:
+        """(loss, Q of the taken actions, TD errors) of a batch, with the graph for the loss."""
         with torch.no_grad():
-            online_next = self.q(next_obs) if cfg.double_dqn else None
-            discount = torch.pow(cfg.gamma, horizon) if cfg.n_steps > 1 else cfg.gamma
-            target = td_targets(rewards, self.target(next_obs), terminated, discount, online_next)
+            online_next = self.q(next_obs) if self.cfg.double_dqn else None
+            target = td_targets(rewards, self.target(next_obs), terminated, self.discount(horizon), online_next)
         q_taken = self.q(obs).gather(1, actions.unsqueeze(1)).squeeze(1)
         if weights is None:
             loss = self.loss_fn(q_taken, target)
         else:  # prioritised replay: importance-weighted
             loss = (weights * self.loss_fn(q_taken, target, reduction="none")).mean()
+        return loss, q_taken, target - q_taken
+
+    def _td_step(self, *batch) -> tuple[torch.Tensor, ...]:
+        loss, q_taken, td_errors = self.td_loss(*batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(self.q_params, cfg.max_grad_norm, foreach=True)
+        nn.utils.clip_grad_norm_(self.q_params, self.cfg.max_grad_norm, foreach=True)
         self.optimizer.step()
-        return loss.detach(), q_taken.detach(), (target - q_taken).detach()
+        return loss.detach(), q_taken.detach(), td_errors.detach()
 
     def update_target(self) -> None:
         if self.cfg.target_update == "hard":

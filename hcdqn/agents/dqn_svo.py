@@ -14,6 +14,12 @@ actions, as n-step DQN always does.
 
 The env's observations and spaces are unchanged: the angle is this agent's input. In training
 each env acts at an angle drawn per episode; ``at_angle`` gives the greedy policy at one angle.
+
+``svo_q = "per-term"`` learns a Q-value per reward term instead (the conditioned network of
+Abels et al. 2019, "Dynamic weights in multi-objective deep RL"): Q_ego(s, phi, a) and
+Q_ped(s, phi, a), each with its own target r_term + gamma Q_term(s', phi, a*), where a* is greedy
+for Q = cos phi Q_ego + sin phi Q_ped. Mixing the two targets at phi gives the mixed target
+above, so this is exact too; the network gets two error signals per transition instead of one.
 """
 
 from __future__ import annotations
@@ -24,8 +30,9 @@ import math
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.nn as nn
 
-from hcdqn.agents.dqn import DQNAgent, DQNConfig
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_q_network
 from hcdqn.errors import ConfigError
 
 
@@ -52,6 +59,22 @@ def step_reward_terms(infos: dict, done: np.ndarray) -> np.ndarray:
         for i in np.flatnonzero(done):
             terms[i] = (final["r_ego"][i], final["r_ped"][i])
     return terms
+
+
+class PerTermQNetwork(nn.Module):
+    """Q(x, a) = cos phi Q_ego(x, a) + sin phi Q_ped(x, a), where (cos phi, sin phi) are the last
+    two inputs and `net` outputs both terms for every action (``terms``)."""
+
+    def __init__(self, net: nn.Module, n_actions: int) -> None:
+        super().__init__()
+        self.net, self.n_actions = net, n_actions
+
+    def terms(self, x: torch.Tensor) -> torch.Tensor:
+        """(batch, 2, actions): Q_ego and Q_ped."""
+        return self.net(x).unflatten(1, (2, self.n_actions))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (self.terms(x) * x[:, -2:, None]).sum(dim=1)
 
 
 class SvoDQNAgent(DQNAgent):
@@ -81,6 +104,11 @@ class SvoDQNAgent(DQNAgent):
         condition = np.broadcast_to(angle_condition(self.angles_deg), (len(obs), 2))
         return np.concatenate((obs, condition), axis=1)
 
+    def make_network(self) -> nn.Module:
+        if self.cfg.svo_q == "mixed":
+            return super().make_network()
+        return PerTermQNetwork(make_q_network(self.input_dim, 2 * self.n_actions, self.cfg, self.obs_dim), self.n_actions)
+
     def _draw_angles(self, n: int) -> np.ndarray:
         return self.rng.uniform(self.low_deg, self.high_deg, n)
 
@@ -98,5 +126,21 @@ class SvoDQNAgent(DQNAgent):
         u = torch.rand(len(actions), generator=self.buffer.generator, device=self.device)
         phi = torch.deg2rad(self.low_deg + (self.high_deg - self.low_deg) * u)
         condition = torch.stack((phi.cos(), phi.sin()), dim=1)
-        rewards = (terms * condition).sum(dim=1)
+        rewards = terms if self.cfg.svo_q == "per-term" else (terms * condition).sum(dim=1)
         return torch.cat((obs, condition), 1), actions, rewards, torch.cat((next_obs, condition), 1), terminated, horizon
+
+    def td_loss(self, obs, actions, rewards, next_obs, terminated, horizon, weights=None) -> tuple[torch.Tensor, ...]:
+        """svo_q = "per-term": `rewards` are (r_ego, r_ped), and each term has its own target."""
+        if self.cfg.svo_q == "mixed":
+            return super().td_loss(obs, actions, rewards, next_obs, terminated, horizon, weights)
+        rows = torch.arange(len(actions), device=actions.device)
+        with torch.no_grad():
+            best = (self.q if self.cfg.double_dqn else self.target)(next_obs).argmax(dim=1)
+            next_terms = self.target.terms(next_obs)[rows, :, best]
+            target = torch.addcmul(rewards, ((1.0 - terminated) * self.discount(horizon)).unsqueeze(1), next_terms)
+        q_terms = self.q.terms(obs)[rows, :, actions]
+        errors = self.loss_fn(q_terms, target, reduction="none").sum(dim=1)
+        loss = errors.mean() if weights is None else (weights * errors).mean()
+        condition = obs[:, -2:]
+        q_taken = (q_terms * condition).sum(dim=1)
+        return loss, q_taken, (target * condition).sum(dim=1) - q_taken

@@ -112,6 +112,23 @@ def test_per_term_targets_mixed_at_the_angle_are_the_mixed_target():
     assert torch.allclose(q_taken + td_errors, direct, atol=1e-5)
 
 
+@pytest.mark.parametrize("ends", [0.0, 0.2])
+def test_a_configured_share_of_drawn_angles_lies_on_the_range_ends(ends):
+    cfg = DQNConfig(hidden_sizes=(8,), svo_range_deg=[-45.0, 90.0], svo_range_ends=ends)
+    agent = SvoDQNAgent(Fork.observation_space, Fork.action_space, cfg)
+    obs = np.ones((1, 2), dtype=np.float32)
+    for _ in range(10):
+        agent.remember(obs, obs, np.zeros(1, dtype=np.int64), None, np.ones(1), {"r_ego": [1.0], "r_ped": [0.0]}, np.zeros(1, dtype=bool))
+    agent.begin(20_000)  # an angle per episode of each of 20,000 envs
+    inputs = agent.batch(agent.buffer.sample_indices(20_000))[0]  # an angle per sampled transition
+    per_transition = np.degrees(np.arctan2(inputs[:, -1].numpy(), inputs[:, -2].numpy()))
+    for angles in (agent.angles_deg, per_transition):
+        low, high = np.isclose(angles, -45.0, atol=1e-4), np.isclose(angles, 90.0, atol=1e-4)
+        assert low.mean() == pytest.approx(ends / 2, abs=0.01) and high.mean() == pytest.approx(ends / 2, abs=0.01)
+        inside = angles[~(low | high)]
+        assert inside.min() > -45.0 and inside.max() < 90.0 and inside.mean() == pytest.approx(22.5, abs=1.5)
+
+
 def test_reward_terms_of_an_ended_episode_come_from_its_final_info():
     infos = {"r_ego": np.array([0.5, 0.0]), "r_ped": np.array([-0.1, 0.0]),
              "final_info": {"r_ego": np.array([0.0, -9.0]), "r_ped": np.array([0.0, -5.0])}}  # fmt: skip

@@ -14,6 +14,8 @@ actions, as n-step DQN always does.
 
 The env's observations and spaces are unchanged: the angle is this agent's input. In training
 each env acts at an angle drawn per episode; ``at_angle`` gives the greedy policy at one angle.
+Angles are drawn uniformly from the range, except a share ``svo_range_ends`` put on its two ends
+(half on each), where a uniform draw has neighbours on one side only.
 
 ``svo_q = "per-term"`` learns a Q-value per reward term instead (the conditioned network of
 Abels et al. 2019, "Dynamic weights in multi-objective deep RL"): Q_ego(s, phi, a) and
@@ -110,7 +112,11 @@ class SvoDQNAgent(DQNAgent):
         return PerTermQNetwork(make_q_network(self.input_dim, 2 * self.n_actions, self.cfg, self.obs_dim), self.n_actions)
 
     def _draw_angles(self, n: int) -> np.ndarray:
-        return self.rng.uniform(self.low_deg, self.high_deg, n)
+        u = self.rng.uniform(0.0, 1.0, n)
+        if self.cfg.svo_range_ends:
+            ends = self.rng.uniform(0.0, 1.0, n) < self.cfg.svo_range_ends
+            u[ends] = self.rng.integers(0, 2, int(ends.sum()))
+        return self.low_deg + (self.high_deg - self.low_deg) * u
 
     def begin(self, n_envs: int) -> None:
         super().begin(n_envs)
@@ -124,6 +130,10 @@ class SvoDQNAgent(DQNAgent):
     def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, ...]:
         obs, actions, terms, next_obs, terminated, horizon = self.buffer.gather(idx)
         u = torch.rand(len(actions), generator=self.buffer.generator, device=self.device)
+        if self.cfg.svo_range_ends:
+            ends = torch.rand(len(actions), generator=self.buffer.generator, device=self.device) < self.cfg.svo_range_ends
+            coin = torch.rand(len(actions), generator=self.buffer.generator, device=self.device) < 0.5
+            u = torch.where(ends, coin.to(u.dtype), u)
         phi = torch.deg2rad(self.low_deg + (self.high_deg - self.low_deg) * u)
         condition = torch.stack((phi.cos(), phi.sin()), dim=1)
         rewards = terms if self.cfg.svo_q == "per-term" else (terms * condition).sum(dim=1)

@@ -89,8 +89,9 @@ class DQNConfig(Settings):
     save_buffer: bool = setting(False, "bool", help="include the replay buffer in checkpoints (for exact resume)")
     validation_interval: int = setting(0, "int", 0, BIG, help="env steps between greedy validations; 0 = none")
     svo_range_deg: list[float] = setting([-45.0, 90.0], "range", -90.0, 90.0,
-                                         help="dqn-svo: the angles it learns, drawn uniformly per transition and per episode")  # fmt: skip
-    svo_range_ends: float = setting(0.0, "float", 0.0, 1.0, help="dqn-svo: the share of drawn angles put on the range's two ends (half on each); the rest uniform")
+                                         help="dqn-svo: the angles it learns, drawn per transition and per episode")  # fmt: skip
+    svo_range_ends: float = setting(0.0, "float", 0.0, 1.0,
+                                    help="dqn-svo: the share of drawn angles put on the range's two ends (half on each); the rest uniform")  # fmt: skip
     svo_q: str = setting("mixed", "str", choices=("mixed", "per-term"),
                          help="dqn-svo: one Q-value per action for the mixed reward, or one per action and reward term, Q = cos phi Q_ego + sin phi Q_ped (Abels et al. 2019)")  # fmt: skip
 

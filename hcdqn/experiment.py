@@ -134,6 +134,7 @@ class ExperimentSpec(Settings):
     dqn: dict = setting({}, "table")
     qlearning: dict = setting({}, "table")
     variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, qlearning = {...}, train_scenario = ...}], learning agents only")
+    per_env: dict = setting({}, "table", help="{env id = {dqn = {...}, qlearning = {...}}}: one training env's hyperparameters, over dqn and qlearning, under a variant's")
     validation_episodes: int = setting(30, "int", 0, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
     validation_score: str = setting("return", "str", choices=VALIDATION_SCORES,
                                     help="DQN: how validations rank networks: the mean return, or safety: success >= validation_min_success first, then the fewest collisions, then the mean return")  # fmt: skip
@@ -185,6 +186,12 @@ class ExperimentSpec(Settings):
                 if not isinstance(variant.get(key, {}), dict):
                     raise ConfigError(f"variants.{key} = {variant[key]!r} is invalid; allowed: a table")
         _refuse_repeats("variants.name", [v["name"] for v in self.variants])
+        for env_id, table in self.per_env.items():
+            if env_id not in ENV_IDS:  # an env the spec does not train on is allowed (a narrowed --envs)
+                raise ConfigError(f"per_env.{env_id} is invalid; allowed: one of {', '.join(ENV_IDS)}")
+            unknown = set(table) - {"dqn", "qlearning"} if isinstance(table, dict) else {""}
+            if unknown or not all(isinstance(t, dict) for t in table.values()):
+                raise ConfigError(f"per_env.{env_id} = {table!r} is invalid; allowed: a table of dqn = {{...}} and qlearning = {{...}}")
         _refuse_repeats("eval_scenarios", self.eval_scenarios)
         for where, table in [("scenario", self.scenario), *((f"scene '{s}'", scenario_overrides(s)) for s in self.scenes())]:
             svo = table.get("svo")
@@ -194,16 +201,19 @@ class ExperimentSpec(Settings):
                     "cell's angle comes from svo, --svo or cells)"
                 )
         for section in ("dqn", "qlearning"):
-            for table in [getattr(self, section), *(v.get(section, {}) for v in self.variants)]:
+            tables = [getattr(self, section), *(v.get(section, {}) for v in [*self.variants, *self.per_env.values()])]
+            for table in tables:
                 for key, instead in (("total_steps", "train_steps"), ("seed", "seeds")):
                     if key in table:
                         raise ConfigError(
                             f"{section}.{key} = {table[key]!r} is invalid in an experiment; allowed: leave it out (set by "
                             f"the spec's {instead})"
                         )
-        for variant in [{}, *self.variants]:
-            DQNConfig.from_dict({**self.dqn, **variant.get("dqn", {}), "total_steps": max(1, self.train_steps)})
-            _qlearning_config({**self.qlearning, **variant.get("qlearning", {})}, max(1, self.train_steps), 0)
+        for env_id in dict.fromkeys([*self.envs, *self.per_env]):
+            for variant in ["", *(v["name"] for v in self.variants)]:
+                cell = Cell(env_id, "dqn", 0.0, 0, (env_id,), variant)
+                DQNConfig.from_dict({**self.overrides(cell, "dqn"), "total_steps": max(1, self.train_steps)})
+                _qlearning_config(self.overrides(cell, "qlearning"), max(1, self.train_steps), 0)
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
             for variant in ["", *(v["name"] for v in self.variants if v.get("train_scenario"))]:
                 trained_on = self.train_scene_of(variant)
@@ -279,8 +289,10 @@ class ExperimentSpec(Settings):
         return [(Path(s).stem, with_scene(overrides, s, env_id)) for s in self.eval_scenarios]
 
     def overrides(self, cell: Cell, agent: str) -> dict:
-        """The hyperparameter overrides of `agent` ("dqn" or "qlearning") for `cell`."""
-        return {**getattr(self, agent), **self.variant(cell.variant).get(agent, {})}
+        """The hyperparameter overrides of `agent` ("dqn" or "qlearning") for `cell`: the spec's, its
+        training env's (``per_env``), then its variant's."""
+        per_env = self.per_env.get(cell.env_id, {}).get(agent, {})
+        return {**getattr(self, agent), **per_env, **self.variant(cell.variant).get(agent, {})}
 
 
 def merge_tables(base: dict, over: dict) -> dict:

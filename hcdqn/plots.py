@@ -220,7 +220,8 @@ def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
             yerr = [np.clip(below, 0, None), np.clip(above, 0, None)]  # a summary read back may round a bound past its rate
             ax.errorbar(rows["svo_deg"], mean, yerr=yerr, marker="o", capsize=3, label=f"{agent} @ {where}")
             ax.set(xlabel="SVO angle phi [deg]", ylabel=label)
-            ax.set_ylim(bottom=0)
+    for ax in axes:  # after every group: a limit set earlier would stop the axis growing for later ones
+        ax.set_ylim(bottom=0)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
     fig.suptitle("SVO sweep: ego efficiency against pedestrian welfare")

@@ -123,6 +123,10 @@ CASES = [
     spec_case("spec-variant-dotdot", SPEC + 'variants = [{name = ".."}]\n', "variants.name = '..' is invalid"),
     spec_case("spec-variant-repeated", SPEC + 'variants = [{name = "a"}, {name = "a"}]\n', "variants.name = ['a', 'a'] is invalid"),
     spec_case("spec-variant-dqn-number", SPEC + 'variants = [{name = "a", dqn = 3}]\n', "variants.dqn = 3 is invalid; allowed: a table"),
+    spec_case("spec-per-env-unknown-env", SPEC + '[per_env.moon-v0]\ndqn = {gamma = 0.9}\n', "per_env.moon-v0 is invalid; allowed: one of crosswalk-v0"),
+    spec_case("spec-per-env-key", SPEC + '[per_env.crosswalk-v0]\ndq = {gamma = 0.9}\n', "per_env.crosswalk-v0 = {'dq': {'gamma': 0.9}} is invalid"),
+    spec_case("spec-per-env-dqn-value", SPEC + '[per_env.sumo-crosswalk-v0.dqn]\ngamma = 2\n', "dqn.gamma = 2 is invalid"),  # an env not trained on
+    spec_case("spec-per-env-dqn-seed", SPEC + '[per_env.crosswalk-v0.dqn]\nseed = 2\n', "dqn.seed = 2 is invalid in an experiment"),
     spec_case("spec-unknown-key", 'envs = ["crosswalk-v0"]\nagent = ["dqn"]\n', "unknown key 'agent' in spec.toml"),
     spec_case("spec-invalid-toml", "envs = [\n", "experiment spec {d}/spec.toml: not valid TOML"),
     spec_case("spec-not-utf8", b'envs = ["crosswalk-v0"]\n# \xff\n', "experiment spec {d}/spec.toml: not UTF-8 text"),

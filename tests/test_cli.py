@@ -120,6 +120,25 @@ def test_dqn_flag_sets_hyperparameters_of_the_trained_agent(tmp_path):
     assert agent.buffer.horizon[: agent.buffer.size].max() == 3.0
 
 
+def test_per_env_hyperparameters_apply_to_that_envs_cells_under_a_variants(tmp_path):
+    from hcdqn.agents.dqn import DQNAgent
+    from hcdqn.engines import run_experiment
+    from hcdqn.experiment import ExperimentSpec
+
+    spec = ExperimentSpec(envs=["crosswalk-v0", "sumo-crosswalk-v0"], agents=["dqn"], svo=[45.0], dqn={"gamma": 0.9, "n_steps": 2},
+                          per_env={"sumo-crosswalk-v0": {"dqn": {"gamma": 0.8, "n_steps": 3}}},
+                          variants=[{"name": "short", "dqn": {"n_steps": 1}}, {"name": "plain"}])  # fmt: skip
+    found = {(c.env_id, c.variant): spec.overrides(c, "dqn") for c in spec.expand()}
+    assert found == {("crosswalk-v0", "short"): {"gamma": 0.9, "n_steps": 1}, ("crosswalk-v0", "plain"): {"gamma": 0.9, "n_steps": 2},
+                     ("sumo-crosswalk-v0", "short"): {"gamma": 0.8, "n_steps": 1},
+                     ("sumo-crosswalk-v0", "plain"): {"gamma": 0.8, "n_steps": 3}}  # fmt: skip
+    trained = ExperimentSpec(agents=["dqn"], svo=[45.0], train_steps=300, eval_episodes=1, validation_episodes=0,
+                             per_env={"crosswalk-v0": {"dqn": {"hidden_sizes": [16]}}})  # fmt: skip
+    run_experiment(trained, tmp_path, show_progress=False)
+    agent = DQNAgent.load(tmp_path / "cells" / "crosswalk-v0__dqn__svo45__seed0" / "agent.pt")
+    assert tuple(agent.cfg.hidden_sizes) == (16,)
+
+
 def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_return():
     from hcdqn.experiment import ExperimentSpec, validation_score
 

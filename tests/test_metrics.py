@@ -75,6 +75,26 @@ def test_the_sweep_plot_takes_a_wilson_bound_a_hair_past_its_rate(tmp_path):
     assert plot_sweep(tmp_path, pd.DataFrame(rows)).stat().st_size > 0
 
 
+def test_the_sweep_plot_shows_every_agents_points(tmp_path, monkeypatch):
+    """A second agent's collision rates above the first's stay on the axis (they were cut off)."""
+    import pandas as pd
+
+    from hcdqn import plots
+    from hcdqn.results import summary_columns
+
+    rows = []
+    for agent, rates in (("dqn", (0.1, 0.01)), ("dqn-svo", (0.3, 0.02))):
+        for angle, rate in zip((0.0, 45.0), rates):
+            row = dict.fromkeys(summary_columns(), 1.0)
+            row.update(env_id="crosswalk-v0", agent=agent, svo_deg=angle, collision_rate=rate, collision_wilson_low=rate / 2,
+                       collision_wilson_high=rate * 1.2)  # fmt: skip
+            rows.append(row)
+    figures = []
+    monkeypatch.setattr(plots.plt, "close", figures.append)
+    plots.plot_sweep(tmp_path, pd.DataFrame(rows))
+    assert figures[0].axes[3].get_ylim()[0] == 0 and figures[0].axes[3].get_ylim()[1] >= 0.36
+
+
 def test_wilson_bounds_are_exact_at_zero_and_at_all():
     from hcdqn.results import wilson_interval
 

@@ -91,10 +91,11 @@ def test_relabelled_targets_equal_the_targets_of_an_env_run_at_that_angle():
     assert torch.allclose(relabelled, direct, atol=1e-5)
 
 
-def test_per_term_targets_mixed_at_the_angle_are_the_mixed_target():
+@pytest.mark.parametrize("double_dqn", [True, False])
+def test_per_term_targets_mixed_at_the_angle_are_the_mixed_target(double_dqn):
     """svo_q = "per-term": cos phi target_ego + sin phi target_ped is the DQN target at phi of the
     same network's Q (r_phi + gamma Q(s', phi, a*)), on stored crosswalk transitions."""
-    cfg = DQNConfig(batch_size=64, hidden_sizes=(16,), svo_q="per-term", seed=3)
+    cfg = DQNConfig(batch_size=64, hidden_sizes=(16,), svo_q="per-term", double_dqn=double_dqn, seed=3)
     space = make_env("crosswalk-v0", {}).observation_space
     agent = SvoDQNAgent(space, gym.spaces.Discrete(6), cfg)
     actions = list(np.random.default_rng(1).choice([0, 3, 4, 5, 5, 5], 200))
@@ -103,11 +104,13 @@ def test_per_term_targets_mixed_at_the_angle_are_the_mixed_target():
     with torch.no_grad():
         agent.q.net[-1].bias.normal_()  # Q_ego and Q_ped of the next states far from 0
         agent.target.load_state_dict(agent.q.state_dict())
+        agent.q.net[-1].bias.normal_()  # online and target networks differ: double DQN picks other a*
         every = torch.arange(agent.buffer.size)
         inputs, actions_t, terms, next_inputs, terminated, horizon = agent.batch(every)
         _, q_taken, td_errors = agent.td_loss(inputs, actions_t, terms, next_inputs, terminated, horizon)
         mixed_reward = (terms * inputs[:, -2:]).sum(dim=1)
-        direct = td_targets(mixed_reward, agent.target(next_inputs), terminated, cfg.gamma, agent.q(next_inputs))
+        online_next = agent.q(next_inputs) if double_dqn else None
+        direct = td_targets(mixed_reward, agent.target(next_inputs), terminated, cfg.gamma, online_next)
     assert terminated.any() and not terminated.all() and len(set(inputs[:, -1].tolist())) > 1
     assert torch.allclose(q_taken + td_errors, direct, atol=1e-5)
 

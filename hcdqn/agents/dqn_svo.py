@@ -75,8 +75,13 @@ class PerTermQNetwork(nn.Module):
         """(batch, 2, actions): Q_ego and Q_ped."""
         return self.net(x).unflatten(1, (2, self.n_actions))
 
+    @staticmethod
+    def mix(terms: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Q of every action from its `terms` at the angle in the inputs `x`."""
+        return (terms * x[:, -2:, None]).sum(dim=1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return (self.terms(x) * x[:, -2:, None]).sum(dim=1)
+        return self.mix(self.terms(x), x)
 
 
 class SvoDQNAgent(DQNAgent):
@@ -145,9 +150,9 @@ class SvoDQNAgent(DQNAgent):
             return super().td_loss(obs, actions, rewards, next_obs, terminated, horizon, weights)
         rows = torch.arange(len(actions), device=actions.device)
         with torch.no_grad():
-            best = (self.q if self.cfg.double_dqn else self.target)(next_obs).argmax(dim=1)
-            next_terms = self.target.terms(next_obs)[rows, :, best]
-            target = torch.addcmul(rewards, ((1.0 - terminated) * self.discount(horizon)).unsqueeze(1), next_terms)
+            next_terms = self.target.terms(next_obs)  # one target pass: its terms, mixed for a* without double DQN
+            best = (self.q(next_obs) if self.cfg.double_dqn else PerTermQNetwork.mix(next_terms, next_obs)).argmax(dim=1)
+            target = torch.addcmul(rewards, ((1.0 - terminated) * self.discount(horizon)).unsqueeze(1), next_terms[rows, :, best])
         q_terms = self.q.terms(obs)[rows, :, actions]
         errors = self.loss_fn(q_terms, target, reduction="none").sum(dim=1)
         loss = errors.mean() if weights is None else (weights * errors).mean()

@@ -3,7 +3,7 @@
     python benchmarks/adversarial.py [--only SUBSTRING] [--jobs 2]
 
 The cases: the bad-input table of the tests (``tests/bad_inputs.py``), plus, generated from the
-schemas, a wrong type and an out-of-range value for every scenario key (through ``--scenario``),
+schemas, a wrong type and an out-of-range value for every scenario key (through ``--scene``),
 every DQN and Q-learning hyperparameter and every spec key (through a spec file), and every
 field of a scripted pedestrian on both backends (``reset(options=...)``).
 
@@ -83,6 +83,7 @@ def toml_value(value) -> str:
 
 def generated_cases() -> list[tuple]:
     from hcdqn.agents.dqn import DQN_SCHEMA
+    from hcdqn.agents.dqn_svo import SvoDQNConfig
     from hcdqn.agents.qlearning import QLEARNING_SCHEMA
     from hcdqn.experiment import ExperimentSpec
     from hcdqn.pedestrian_model import pedestrian_fields
@@ -100,10 +101,11 @@ def generated_cases() -> list[tuple]:
     for key, field in leaves(SCHEMA):
         env = "sumo-crosswalk-v0" if key.startswith("sumo.") else "crosswalk-v0"
         for i, value in enumerate(wrong_values(field)):
-            args = ["compare", "--env", env, "--agents", "yield", "--episodes", "1", "--scenario", "{d}/s.toml", "--out", "{d}/o"]
+            args = ["compare", "--env", env, "--agents", "yield", "--episodes", "1", "--scene", "{d}/s.toml", "--out", "{d}/o"]
             cases.append((f"scenario-{key}-{i}", "cli", (args, {"s.toml": f"{key} = {toml_value(value)}\n"}), key))
     spec = 'envs = ["crosswalk-v0"]\nagents = ["yield"]\nsvo = [45]\neval_episodes = 1\n'
-    for section, schema in (("dqn", DQN_SCHEMA), ("qlearning", QLEARNING_SCHEMA)):
+    svo_schema = {k: f for k, f in schema_of(SvoDQNConfig).items() if k not in DQN_SCHEMA}
+    for section, schema in (("dqn", DQN_SCHEMA), ("dqn_svo", svo_schema), ("qlearning", QLEARNING_SCHEMA)):
         for key, field in schema.items():
             for i, value in enumerate(wrong_values(field)):
                 text = spec + f"[{section}]\n{key} = {toml_value(value)}\n"

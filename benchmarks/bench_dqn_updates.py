@@ -1,7 +1,7 @@
 """DQN trainer throughput: gradient updates/s of hcdqn's DQN (standard torch modules, autograd and
 torch.optim) against stable-baselines3's DQN, same network and hyperparameters, same env
 (crosswalk-v0), same run. Needs the bench extra:
-pip install 'hcdqn[bench]'.
+pip install -e '.[bench]'.
 
     python benchmarks/bench_dqn_updates.py [--updates 3000] [--hidden 64,64] [--batch 64] [--encoder deep-sets]
 
@@ -19,10 +19,10 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch
+from _extras import require
 
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNConfig, make_vector_env, train
-from hcdqn.errors import require_extra
 from bench_time_to_policy import sb3_policy_kwargs
 
 
@@ -32,7 +32,7 @@ def ours(cfg: DQNConfig, updates: int) -> tuple[float, float]:
     agent = train(envs, fill)
     start = time.perf_counter()
     for _ in range(updates):
-        agent.update()
+        agent.update(agent.sample())
     updates_only = updates / (time.perf_counter() - start)
     loop_cfg = DQNConfig(**{**cfg.__dict__, "total_steps": cfg.learning_starts + updates})
     start = time.perf_counter()
@@ -43,7 +43,6 @@ def ours(cfg: DQNConfig, updates: int) -> tuple[float, float]:
 
 
 def sb3(cfg: DQNConfig, updates: int) -> tuple[float, float]:
-    require_extra("stable_baselines3", "bench")
     from stable_baselines3 import DQN
 
     def make(learning_starts: int, target_interval: int):
@@ -86,6 +85,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--encoder", default="mlp", choices=("mlp", "deep-sets"))
     args = parser.parse_args()
+    require("stable_baselines3", "bench")
     torch.set_num_threads(1)
     cfg = DQNConfig(
         hidden_sizes=tuple(int(h) for h in args.hidden.split(",")),
@@ -95,6 +95,7 @@ def main() -> None:
         target_update_interval=1000,
         buffer_size=50_000,
         encoder=args.encoder,
+        dueling=False,  # SB3 has no dueling head
     )
     rows = {"hcdqn": [], "stable-baselines3": []}
     for _ in range(args.repeats):  # interleaved, so machine noise hits both alike

@@ -20,12 +20,12 @@ from hcdqn.agents.pedestrian_encoders import ENCODERS
 
 def updates_per_s(encoder: str, pedestrians: int, updates: int) -> float:
     envs = make_vector_env([lambda: gym.make("crosswalk-v0", config={"observation": {"pedestrians": pedestrians}})])
-    agent = train(envs, DQNConfig(total_steps=2000, learning_starts=10**9, encoder=encoder))  # fills the buffer
+    agent = train(envs, DQNConfig(total_steps=2000, learning_starts=10**9, encoder=encoder, dueling=False))  # fills the buffer
     envs.close()
     agent.cfg.learning_starts = 0
     start = time.perf_counter()
     for _ in range(updates):
-        agent.update()
+        agent.update(agent.sample())
     return updates / (time.perf_counter() - start)
 
 

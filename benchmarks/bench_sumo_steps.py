@@ -44,10 +44,12 @@ def raw_steps_per_second(env, steps: int, ends: list[int]) -> tuple[float, int]:
     reset_after = set(ends)
     env.reset(seed=0)  # the same scene, set up by the env
     speed, resets = u.speed, 0
+    alive = EGO_ID in sim.vehicle.getIDList()  # the ego is in the simulation (read after every step and reset)
     start = time.perf_counter()
     for i in range(steps):
         for _ in range(substeps):
-            sim.vehicle.setSpeed(EGO_ID, speed)
+            if alive:  # never setSpeed on a vehicle that has left (SUMO would raise)
+                sim.vehicle.setSpeed(EGO_ID, speed)
             sim.simulationStep()
             alive = EGO_ID in sim.vehicle.getIDList()
             if alive:
@@ -67,6 +69,7 @@ def raw_steps_per_second(env, steps: int, ends: list[int]) -> tuple[float, int]:
         if i in reset_after or not alive:
             env.reset()
             speed, resets = u.speed, resets + 1
+            alive = EGO_ID in sim.vehicle.getIDList()
     return steps / (time.perf_counter() - start), resets
 
 

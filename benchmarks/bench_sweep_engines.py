@@ -1,5 +1,6 @@
 """Wall time of one 4-cell sweep under local with 1 worker, local with 2 workers and Ray with
-2 CPUs, in one run (each into its own results folder). Needs the ray extra for the last.
+2 CPUs, in one run (each into its own results folder). Needs the ray extra:
+pip install -e '.[ray]'.
 
     python benchmarks/bench_sweep_engines.py [--steps 5000]
 """
@@ -7,12 +8,12 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import tempfile
 import time
 from pathlib import Path
 
 import pandas as pd
+from _extras import require
 
 from hcdqn.engines import run_experiment
 from hcdqn.experiment import ExperimentSpec
@@ -23,15 +24,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000, help="DQN training steps per cell")
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
+    require("ray", "ray")
     spec = ExperimentSpec(
         name="bench", envs=["crosswalk-v0", "sumo-crosswalk-v0"], agents=["dqn"], svo=[0.0, 45.0], seeds=[0],
         train_steps=args.steps, eval_episodes=args.episodes,
     ).validate()  # fmt: skip
-    runs = [("local, 1 worker", "local", 1), ("local, 2 workers", "local", 2)]
-    if importlib.util.find_spec("ray"):
-        runs.append(("ray, 2 CPUs", "ray", 2))
-    else:
-        print("ray: skipped (install the ray extra: pip install 'hcdqn[ray]')")
+    runs = [("local, 1 worker", "local", 1), ("local, 2 workers", "local", 2), ("ray, 2 CPUs", "ray", 2)]
     times, frames = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, engine, workers in runs:

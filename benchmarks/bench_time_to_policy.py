@@ -1,7 +1,7 @@
 """Time to a safe policy: wall-clock seconds of training plus validation until a prosocial DQN's
 greedy policy reaches at most 1% collisions and at least 95% success over 500 evaluation episodes,
 for hcdqn's DQN and stable-baselines3's, side by side in one run. Needs the bench extra:
-pip install 'hcdqn[bench]'.
+pip install -e '.[bench]'.
 
     python benchmarks/bench_time_to_policy.py [--env crosswalk-v0] [--seeds 0,1] [--budget 100000]
 
@@ -10,7 +10,7 @@ features extractor, then an MLP 128x128, ReLU), hyperparameters (an experiment's
 DQN has no double DQN and no dueling head, so it gets a plain one), epsilon schedule in absolute
 steps, and recipe (an experiment's defaults):
 every ``--check-every`` steps, greedy validation episodes (seeds 2,000,000 + i, timed) ranked by
-the experiment's ``validation_score`` keep the best network so far, which is then checked against
+the experiment's ``validation_score`` (``ExperimentSpec.score``) keep the best network so far, which is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
 stopped as soon as the bar can no longer be met).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
@@ -25,19 +25,17 @@ import time
 
 import numpy as np
 import torch
+from _extras import require
 
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
 from hcdqn.agents.pedestrian_encoders import PedestrianSetEncoder
-from hcdqn.errors import require_extra
 from hcdqn.experiment import (
-    EVAL_SEED_BASE, EXPERIMENT_DQN_DEFAULTS, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, run_episode,
-    validation_score,
+    EVAL_SEED_BASE, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, run_episode,
 )  # fmt: skip
 from hcdqn.registration import BACKENDS
 
 SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
-NETWORK = {key: EXPERIMENT_DQN_DEFAULTS[key] for key in ("encoder", "dueling")}
 MAX_COLLISIONS, MIN_SUCCESS = 0.01, 0.95
 
 
@@ -70,7 +68,7 @@ class Run:
             episodes = [run_episode(env, policy, VALIDATION_SEED_BASE + i) for i in range(SPEC.validation_episodes)]
         finally:
             env.close()
-        score = validation_score(SPEC, episodes, [m["return"] for m in episodes])
+        score = SPEC.score(episodes, [m["return"] for m in episodes])
         if self.best_score is None or score > self.best_score:
             self.best_score, self.best_policy = score, snapshot()
         seconds = self.clock.elapsed()
@@ -92,7 +90,8 @@ class Run:
         results = []
         while len(results) < self.episodes:
             n = min(100, self.episodes - len(results))
-            results += evaluate(policy, self.env_id, self.config, n, seed_base=EVAL_SEED_BASE + len(results))
+            act = lambda _, obs: policy.act(obs)  # noqa: E731
+            results += evaluate(act, self.env_id, [self.config], [self.env_id], n, seed_base=EVAL_SEED_BASE + len(results))[0]
             if sum(r["collision"] for r in results) > MAX_COLLISIONS * self.episodes:
                 break
             if sum(1 - r["success"] for r in results) > (1 - MIN_SUCCESS) * self.episodes:
@@ -109,7 +108,7 @@ class Run:
 
 def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int) -> Run:
     run = Run("hcdqn", env_id, config, episodes)
-    cfg = DQNConfig(**NETWORK, total_steps=budget, seed=seed, validation_interval=check_every)
+    cfg = DQNConfig(total_steps=budget, seed=seed)
     envs = make_vector_env([lambda: make_env(env_id, config)], asynchronous=BACKENDS[env_id] == "sumo")
 
     def validate(agent: DQNAgent) -> float:
@@ -117,7 +116,7 @@ def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: in
         return run.best_score
 
     try:
-        train(envs, cfg, validate=validate)
+        train(envs, cfg, validate=validate, validation_interval=check_every)
     except BarReached:
         pass
     finally:
@@ -168,14 +167,13 @@ def sb3_policy_kwargs(cfg: DQNConfig) -> dict:
 
 
 def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int, time_limit: float) -> Run:
-    require_extra("stable_baselines3", "bench")
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     run = Run("stable-baselines3", env_id, config, episodes)
-    cfg = DQNConfig(**NETWORK)
+    cfg = DQNConfig()  # the experiments' recipe
     steps = 5 * budget  # a step cap it does not reach within its time limit on these envs
     vec = SubprocVecEnv if BACKENDS[env_id] == "sumo" else DummyVecEnv
     env = make_vec_env(lambda: make_env(env_id, config), n_envs=1, seed=seed, vec_env_cls=vec,
@@ -210,9 +208,10 @@ def main() -> None:
     parser.add_argument("--env", default="crosswalk-v0")
     parser.add_argument("--seeds", default="0,1")
     parser.add_argument("--budget", type=int, default=100_000, help="hcdqn's step budget")
-    parser.add_argument("--check-every", type=int, default=EXPERIMENT_DQN_DEFAULTS["validation_interval"])
+    parser.add_argument("--check-every", type=int, default=SPEC.validation_interval)
     parser.add_argument("--episodes", type=int, default=500)
     args = parser.parse_args()
+    require("stable_baselines3", "bench")  # before hcdqn's run, which takes minutes
     torch.set_num_threads(1)
     config = env_config(args.env, {}, 45.0)
     print(f"time to <= 1% collisions and >= 95% success over {args.episodes} episodes, prosocial DQN on {args.env}")

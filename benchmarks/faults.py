@@ -33,7 +33,7 @@ import pandas as pd
 HCDQN = [sys.executable, "-m", "hcdqn.cli"]
 COMPARE = ["compare", "--agents", "dqn,yield,ttc,constant", "--svo", "0,45", "--seeds", "0,1", "--steps", "400", "--episodes", "20",
            "--workers", "2", "--no-progress", "--no-plots"]  # fmt: skip
-KEY = ["run_id", "eval_id", "env_id", "svo_deg", "scenario", "scene_id", "episode"]
+KEY = ["run_id", "eval_id", "env_id", "svo_deg", "scene", "scene_id", "episode"]
 CSVS = ("episodes.csv", "summary.csv", "training.csv", "cells.csv")
 
 
@@ -45,7 +45,7 @@ def read(folder: Path, name: str) -> pd.DataFrame:
     path = folder / name
     if not path.is_file():
         return pd.DataFrame()
-    return pd.read_csv(path, dtype={"scenario": str, "run_id": str}, keep_default_na=False, na_values=[""])
+    return pd.read_csv(path, dtype={"scene": str, "run_id": str}, keep_default_na=False, na_values=[""])
 
 
 def compare_with(reference: Path, folder: Path) -> tuple[int, int, list[str]]:
@@ -130,7 +130,7 @@ def main() -> int:
         ok &= report("evaluate into the run's own folder killed, then again", trials)
 
         other = tmp / "other"
-        done = run(["compare", "--agents", "yield", "--svo", "0,45", "--episodes", "20", "--scenario", "crowd", "--out", str(other),
+        done = run(["compare", "--agents", "yield", "--svo", "0,45", "--episodes", "20", "--scene", "crowd", "--out", str(other),
                     "--no-progress", "--no-plots"])  # fmt: skip
         assert done.returncode == 0, done.stderr  # another run, whose yield cell has other content (its training scene)
         other_cell = next((other / "cells").glob("crosswalk-v0__yield__seed0__*"))

@@ -41,7 +41,7 @@ def soak(env_id: str, episodes: int, render_every: int) -> None:
         while not done:
             action = int(rng.integers(env.action_space.n))
             next_obs, reward, terminated, truncated, _ = env.step(action)
-            agent.buffer.add(obs[None], next_obs[None], [action], [reward], [terminated])
+            agent.buffer.add(obs[None], [action], [reward], next_obs[None], [terminated])
             obs, done, steps = next_obs, terminated or truncated, steps + 1
         if render and episode % render_every == 0:
             env.render()

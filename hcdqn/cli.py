@@ -7,7 +7,7 @@ import sqlite3
 import sys
 from pathlib import Path
 
-from hcdqn.errors import ConfigError, MissingExtraError
+from hcdqn.errors import ConfigError, MissingExtraError, deprecated
 
 BACKEND_ENVS = {"highway": "crosswalk-v0", "sumo": "sumo-crosswalk-v0"}
 SUMMARY_VIEW = [
@@ -23,9 +23,23 @@ SUMMARY_VIEW = [
 
 
 VALUE_FLAGS = ("--svo", "--seeds", "--agents", "--env")
+DEPRECATED_FLAGS = {"--scenario": "--scene", "--eval-scenarios": "--eval-scenes"}
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """--help appends each option's default; an unset (None) default or an off flag is left to the help text."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or action.required:
+            return action.help
+        return super()._get_help_string(action)
 
 
 class OneLineParser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
@@ -41,28 +55,36 @@ def _ints(text: str, flag: str) -> list[int]:
         raise ConfigError(f"{flag} = {text!r} is invalid; allowed: comma-separated integers, e.g. 0,1,2") from None
 
 
-def _add_common(p: argparse.ArgumentParser, *, svo_default: str, agents_default: str) -> None:
-    p.add_argument("--env", default=None, help="env ids, comma-separated (crosswalk-v0, sumo-crosswalk-v0, sumo-intersection-v0)")
-    p.add_argument("--backend", choices=sorted(BACKEND_ENVS), help="shorthand: highway = crosswalk-v0, sumo = sumo-crosswalk-v0")
-    p.add_argument("--svo", default=svo_default, help="SVO angles in degrees or preset names, comma-separated")
-    p.add_argument("--agents", default=agents_default, help="dqn, dqn-svo (one network for every --svo angle), qlearning, constant, ttc, yield, native (SUMO)")
-    p.add_argument("--seeds", default="0", help="training seeds, comma-separated")
+def _add_cell_options(p: argparse.ArgumentParser, *, one_cell: bool, svo_default: str) -> None:
+    """The options of train (`one_cell`: one value each) and compare (comma-separated lists)."""
+    s, many = ("", "") if one_cell else ("s", ", comma-separated")
+    p.add_argument("--env", default=None,
+                   help=f"env id{s}{many}: crosswalk-v0, sumo-crosswalk-v0, sumo-intersection-v0 (default: crosswalk-v0)")  # fmt: skip
+    p.add_argument("--backend", choices=sorted(BACKEND_ENVS), help="instead of --env: highway = crosswalk-v0, sumo = sumo-crosswalk-v0")
+    p.add_argument("--svo", default=svo_default, help=f"SVO angle{s} in degrees or preset name{s}{many}")
+    p.add_argument("--agents", default="dqn", help=f"agent{s}{many}: dqn, dqn-svo (one network for every --svo angle), "
+                   "qlearning, constant, ttc, yield, native (SUMO)")  # fmt: skip
+    p.add_argument("--seeds", default="0", help=f"training seed{s}{many}")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per cell")
     p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")
-    p.add_argument("--scenario", default=None, help="a scene to train on (a name in scenarios/, e.g. train_mix, or a TOML path); its keys go over the env's default")
-    p.add_argument("--eval-scenarios", default=None, help="scenes to evaluate on, comma-separated (default: the training scene)")
+    p.add_argument("--scene", "--scenario", default=None, help="a scene to train on (a name in scenarios/, e.g. train_mix, or a TOML path); "
+                   "its keys go over the env's default (default: the env's default scene)")  # fmt: skip
+    p.add_argument("--eval-scenes", "--eval-scenarios", default=None, help="scenes to evaluate on, comma-separated (default: the training scene)")
     p.add_argument("--dqn", default=None, metavar="KEY=VALUE,...",
-                   help="DQN hyperparameters over the defaults, e.g. encoder=deep-sets,n_steps=3 (values in TOML syntax)")  # fmt: skip
+                   help="DQN hyperparameters over the defaults, e.g. encoder=mlp,n_steps=3 (values in TOML syntax; default: none)")  # fmt: skip
+    p.add_argument("--dqn-svo", default=None, metavar="KEY=VALUE,...",
+                   help="dqn-svo's own keys over --dqn, e.g. svo_range_ends=0.2 (default: none)")  # fmt: skip
     _add_run_options(p)
 
 
-def _add_run_options(p: argparse.ArgumentParser, out_default: str | None = None) -> None:
-    p.add_argument("--out", default=out_default, required=out_default is None, help="results folder")
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="results folder")
     p.add_argument("--workers", type=int, default=1, help="worker processes (local engine), or CPUs of a local Ray instance")
     p.add_argument("--engine", default="local", help="local (process pool) or ray")
-    p.add_argument("--ray-address", default=None, help="Ray cluster address (auto or host:port); none starts a local instance")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address, auto or host:port (default: none; starts a local one)")
     p.add_argument("--retries", type=int, default=1, help="retries of a failing cell before it is recorded as failed")
     p.add_argument("--resume", action="store_true", help="skip cells already completed in --out")
+    p.add_argument("--device", default="cpu", help="torch device of the DQN cells: cpu, cuda or auto (cuda when there is one)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.add_argument("--no-plots", action="store_true", help="do not write plots")
 
@@ -72,25 +94,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     p = sub.add_parser("train", help="train one agent on one env, then evaluate it")
-    _add_common(p, svo_default="prosocial", agents_default="dqn")
+    _add_cell_options(p, one_cell=True, svo_default="prosocial")
 
     p = sub.add_parser("compare", help="agents x SVO angles x seeds x envs")
-    _add_common(p, svo_default="egoistic,prosocial", agents_default="dqn")
+    _add_cell_options(p, one_cell=False, svo_default="egoistic,prosocial")
 
     p = sub.add_parser("run", help="run an experiment spec (experiments/*.toml)")
     p.add_argument("spec", help="the spec TOML")
-    p.add_argument("--steps", type=int, default=None, help="override the spec's train_steps")
-    p.add_argument("--episodes", type=int, default=None, help="override the spec's eval_episodes")
-    p.add_argument("--seeds", default=None, help="override the spec's seeds")
+    p.add_argument("--steps", type=int, default=None, help="training env steps per learning cell (default: the spec's train_steps)")
+    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per cell (default: the spec's eval_episodes)")
+    p.add_argument("--seeds", default=None, help="training seeds, comma-separated (default: the spec's seeds)")
     _add_run_options(p)
 
     p = sub.add_parser("evaluate", help="evaluate a saved run (a cells/<run_id> folder) on any env")
     p.add_argument("run", help="a cell folder: RESULTS/cells/<run_id>")
     p.add_argument("--env", required=True, help="env id to evaluate on (any backend)")
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
     p.add_argument("--out", required=True, help="results folder for episodes.csv and summary.csv")
-    p.add_argument("--video", default=None, help="record the first episode as MP4 into this folder (crosswalk-v0, video extra)")
-    p.add_argument("--scenario", default=None, help="a scene to evaluate in (a name in scenarios/ or a TOML path), its keys over the run's")
+    p.add_argument("--video", help="record the first episode as MP4 in this folder (crosswalk-v0, video extra; default: none)")
+    p.add_argument("--scene", "--scenario", default=None, help="a scene to evaluate in (a name in scenarios/ or a TOML path), its keys over the run's "
+                   "(default: the run's training scene)")  # fmt: skip
 
     p = sub.add_parser("plot", help="write the figures of a results folder to RESULTS/plots")
     p.add_argument("results", help="a results folder")
@@ -98,15 +121,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="markdown tables of results folders, each with what ran (spec, command, commit, date)")
     p.add_argument("results", nargs="+", help="results folders")
     p.add_argument("--by-scene", action="store_true", help="one table per env: a row per scene, a column per agent and angle")
-    p.add_argument("--title", default=None, help="a heading over the tables")
+    p.add_argument("--title", default=None, help="a heading over the tables (default: none)")
     p.add_argument("--out", default=None, help="write the markdown to this file (default: print it)")
 
     p = sub.add_parser("demo", help="the README's main job: egoistic vs prosocial DQN on crosswalk-v0")
     p.add_argument("--steps", type=int, default=12_000, help="training env steps per DQN (under a minute on 2 cores)")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per agent")
-    p.add_argument("--out", default="results/demo")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--out", default="results/demo", help="results folder")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     return parser
 
 
@@ -150,9 +173,10 @@ def _spec_from_flags(args, name: str):
         seeds=_ints(args.seeds, "--seeds"),
         train_steps=args.steps,
         eval_episodes=args.episodes,
-        train_scenario=args.scenario or "",
-        eval_scenarios=_list(args.eval_scenarios or ""),
+        train_scene=args.scene or "",
+        eval_scenes=_list(args.eval_scenes or ""),
         dqn=_key_values(args.dqn, "--dqn"),
+        dqn_svo=_key_values(args.dqn_svo, "--dqn-svo"),
     )
 
 
@@ -160,7 +184,7 @@ def print_summary(summary) -> None:
     if summary is None or not len(summary):
         print("no completed cells")
         return
-    view = summary[["env_id", "scenario", "agent", "svo_deg", "n"] + [c for c, _ in SUMMARY_VIEW]].copy()
+    view = summary[["env_id", "scene", "agent", "svo_deg", "n"] + [c for c, _ in SUMMARY_VIEW]].copy()
     view.columns = ["env", "scene", "agent", "svo", "n"] + [name for _, name in SUMMARY_VIEW]
     from hcdqn.results import angle_label
 
@@ -187,6 +211,7 @@ def _run(spec, args) -> int:
         workers=args.workers,
         retries=args.retries,
         resume=args.resume,
+        device=args.device,
         ray_address=args.ray_address,
         show_progress=not args.no_progress,
         command=COMMAND,
@@ -229,7 +254,7 @@ def cmd_evaluate(args) -> int:
 
     if args.episodes < 1:
         raise ConfigError(f"--episodes = {args.episodes} is invalid; allowed: an integer >= 1")
-    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, args.out, args.video, args.scenario, command=COMMAND))
+    print_summary(evaluate_run(Path(args.run), args.env, args.episodes, args.out, args.video, args.scene, command=COMMAND))
     return 0
 
 
@@ -270,7 +295,7 @@ def cmd_demo(args) -> int:
         eval_episodes=args.episodes,
     )
     print(f"hcdqn demo: {spec.description}; {args.steps} training steps per DQN, {args.episodes} evaluation episodes")
-    args.engine, args.retries, args.resume, args.ray_address, args.no_plots = "local", 1, False, None, False
+    args.engine, args.retries, args.resume, args.ray_address, args.no_plots, args.device = "local", 1, False, None, False, "cpu"
     return _run(spec, args)
 
 
@@ -290,6 +315,9 @@ COMMAND: list[str] = []  # this command line, recorded with the results it write
 
 def main(argv: list[str] | None = None) -> int:
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    for old, new in DEPRECATED_FLAGS.items():
+        if any(a == old or a.startswith(old + "=") for a in argv):
+            deprecated(old, new)
     COMMAND[:] = ["hcdqn", *argv]
     args = build_parser().parse_args(argv)
     try:

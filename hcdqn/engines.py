@@ -31,7 +31,7 @@ FAULT_KILL_AGENT_ENV = "HCDQN_FAULT_KILL_AGENT"  # a local worker of this agent 
 PR_SET_PDEATHSIG = 1
 
 
-def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = False) -> dict:
+def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = False, device: str = "cpu") -> dict:
     """One cell in a worker process (local or Ray)."""
     if os.environ.get(FAULT_KILL_AGENT_ENV) == cell.agent:
         os.kill(os.getpid(), signal.SIGKILL)  # fault injection, for the tests of worker death
@@ -39,7 +39,7 @@ def _cell_worker(cell: Cell, spec: ExperimentSpec, out: str, resume: bool = Fals
 
     torch.set_num_threads(1)
     try:
-        return run_cell(cell, spec, Path(out), resume=resume)
+        return run_cell(cell, spec, Path(out), resume=resume, device=device)
     finally:
         release_simulators()  # the worker stays warm for its next cell
 
@@ -66,9 +66,8 @@ def _process_main(conn, parent: int) -> None:
             break
         if task is None:
             break
-        cell, spec, out, resume = task
         try:
-            conn.send(("ok", _cell_worker(cell, spec, out, resume)))
+            conn.send(("ok", _cell_worker(*task)))
         except BaseException as exc:  # reported to the parent, which records or retries it
             conn.send(("error", format_error(exc)))
     conn.close()
@@ -89,6 +88,7 @@ def run_experiment(
     workers: int = 1,
     retries: int = 1,
     resume: bool = False,
+    device: str = "cpu",
     ray_address: str | None = None,
     show_progress: bool = True,
     command: list[str] | None = None,
@@ -100,7 +100,10 @@ def run_experiment(
         raise ConfigError(f"--workers = {workers!r} is invalid; allowed: an integer >= 1")
     if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
         raise ConfigError(f"--retries = {retries!r} is invalid; allowed: an integer >= 0")
-    runner = ExperimentRunner(spec, out, resume=resume, command=command)
+    import torch
+
+    torch.set_num_threads(1)  # with two threads, updates slowed 20-60x whenever the other core was busy
+    runner = ExperimentRunner(spec, out, resume=resume, command=command, device=device)
     bar = tqdm(total=len(runner.cells), desc=f"{spec.name} cells", unit="cell", disable=not show_progress)
     try:
         if engine == "ray":
@@ -121,7 +124,8 @@ def _run_inline(runner: ExperimentRunner, retries: int, bar, show_progress: bool
         for attempt in range(retries + 1):
             steps = tqdm(total=runner.spec.train_steps, desc=cell.run_id, unit="step", leave=False, disable=not show_progress)
             try:
-                result = run_cell(cell, runner.spec, runner.out, progress=steps.update, resume=runner.resume or attempt > 0)
+                result = run_cell(cell, runner.spec, runner.out, progress=steps.update, resume=runner.resume or attempt > 0,
+                                  device=runner.device)  # fmt: skip
             except ConfigError:
                 raise
             except Exception as exc:  # recorded, and the sweep goes on
@@ -155,7 +159,7 @@ class _Worker:
 
     def start(self, cell: Cell, attempt: int, runner: ExperimentRunner) -> None:
         self.task = (cell, attempt)
-        self.conn.send((cell, runner.spec, str(runner.out), runner.resume or attempt > 0))
+        self.conn.send((cell, runner.spec, str(runner.out), runner.resume or attempt > 0, runner.device))
 
     def outcome(self) -> tuple[str, str | dict] | None:
         """("ok", result) or ("error", message) once its cell ended, else None."""
@@ -253,7 +257,7 @@ def _run_ray(runner: ExperimentRunner, retries: int, address: str | None, worker
         options["runtime_env"] = {"env_vars": {FAULT_KILL_AGENT_ENV: os.environ[FAULT_KILL_AGENT_ENV]}}
     remote = ray.remote(**options)(_cell_worker)
     out = str(runner.out.resolve())
-    pending = {remote.remote(cell, runner.spec, out, runner.resume): cell for cell in runner.cells}
+    pending = {remote.remote(cell, runner.spec, out, runner.resume, runner.device): cell for cell in runner.cells}
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         for ref in ready:

@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import importlib
+import sys
 from types import ModuleType
+
+_WARNED: set[str] = set()
 
 
 class ConfigError(ValueError):
     """A configuration, scenario, spec or CLI value is invalid."""
+
+
+def deprecated(old: str, new: str) -> None:
+    """One line on stderr, once per process: `old` still works, as `new`."""
+    if old not in _WARNED:
+        _WARNED.add(old)
+        print(f"hcdqn: warning: {old} is deprecated; use {new}", file=sys.stderr)
 
 
 class MissingExtraError(ImportError):

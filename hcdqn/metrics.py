@@ -20,10 +20,10 @@ max_risk           the largest collision risk of the episode
 ped_wait_s         total pedestrian waiting time at the curb [s]
 max_decel          largest deceleration of the car [m/s^2, positive]
 mean_abs_jerk      mean |da/dt| between policy steps [m/s^3]
-return             sum of the (SVO-mixed) rewards
+return             the return at the env's angle phi, cos(phi) return_ego + sin(phi) return_ped
+                   (``hcdqn.svo.svo_mix``; the sum of the SVO rewards up to rounding)
 return_ego         sum of the ego terms r_ego (``hcdqn.reward``)
-return_ped         sum of the pedestrian terms r_ped; the return at any angle phi is
-                   cos(phi) return_ego + sin(phi) return_ped (up to rounding)
+return_ped         sum of the pedestrian terms r_ped
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ import math
 import numpy as np
 
 from hcdqn.interface import Snapshot
+from hcdqn.svo import svo_mix
 
 METRIC_NAMES = [
     "collision",
@@ -63,14 +64,14 @@ def clearance(lon: float, lat: float, length: float, width: float) -> float:
 
 
 class EpisodeMetrics:
-    def __init__(self, half_corridor_m: float) -> None:
-        self.half_corridor = half_corridor_m
+    def __init__(self, half_corridor_m: float, svo_deg: float) -> None:
+        self.half_corridor, self.svo_deg = half_corridor_m, svo_deg
         self.times: list[float] = []
         self.s: list[float] = []
         self.speeds: list[float] = []
         self.accels: list[float] = []
         self.risks: list[float] = []
-        self.total_return = self.return_ego = self.return_ped = 0.0
+        self.return_ego = self.return_ped = 0.0
         self.collision = False
         self.min_distance = math.inf
         self.min_ttc = math.inf
@@ -78,14 +79,13 @@ class EpisodeMetrics:
         self.occupancy: dict[str, list[float]] = {}  # id -> [crossing line s, t_enter, t_leave]
         self.last: Snapshot | None = None
 
-    def update(self, snap: Snapshot, reward: float = 0.0, risk: float = 0.0, r_ego: float = 0.0, r_ped: float = 0.0) -> None:
+    def update(self, snap: Snapshot, risk: float = 0.0, r_ego: float = 0.0, r_ped: float = 0.0) -> None:
         ego, t = snap.ego, snap.time_s
         self.times.append(t)
         self.s.append(ego.s)
         self.speeds.append(ego.speed)
         self.accels.append(ego.accel)
         self.risks.append(risk)
-        self.total_return += reward
         self.return_ego += r_ego
         self.return_ped += r_ped
         self.collision |= snap.collision
@@ -139,7 +139,7 @@ class EpisodeMetrics:
             "ped_wait_s": float(sum(self.ped_wait.values())),
             "max_decel": float(max(0.0, -accels.min())),
             "mean_abs_jerk": float(jerk.mean()) if jerk.size else 0.0,
-            "return": float(self.total_return),
+            "return": float(svo_mix(self.return_ego, self.return_ped, self.svo_deg)),
             "return_ego": float(self.return_ego),
             "return_ped": float(self.return_ped),
         }

@@ -18,7 +18,6 @@ not drawn, as before.
 from __future__ import annotations
 
 import io
-import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -41,8 +40,8 @@ from hcdqn.interface import (  # noqa: E402
     action_space,
     observation_space,
 )
-from hcdqn.risk import RiskParams, collision_risk  # noqa: E402
 from hcdqn.results import ensure_writable  # noqa: E402
+from hcdqn.risk import RiskParams, collision_risk  # noqa: E402
 from hcdqn.scenario import resolve_config  # noqa: E402
 
 
@@ -87,7 +86,7 @@ def _read(path: Path, text=(), finite=(), numbers=(), required=()) -> pd.DataFra
         with warnings.catch_warnings():
             warnings.simplefilter("error", pd.errors.ParserWarning)  # a row longer than the header is damage, not an index
             # only a blank is missing: a scene called NA, 007 or 1e3 stays that text
-            frame = pd.read_csv(io.StringIO(raw), index_col=False, dtype=dict.fromkeys((*text, "scenario", "scene_id"), str),
+            frame = pd.read_csv(io.StringIO(raw), index_col=False, dtype=dict.fromkeys((*text, "scene", "scene_id"), str),
                                 keep_default_na=False, na_values=[""])  # fmt: skip
     except (pd.errors.ParserError, pd.errors.ParserWarning, pd.errors.EmptyDataError, ValueError) as exc:
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -114,21 +113,6 @@ def _check(frame: pd.DataFrame, path: Path, text=(), finite=(), numbers=(), requ
         if np.isinf(values.to_numpy(dtype=float)).any() or (column in finite and values.isna().any()):
             raise _damaged(path, f"{column} holds a {'blank or ' if column in finite else ''}infinite value")
     return frame
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        info = json.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not UTF-8 text; allowed: a run.json as hcdqn wrote it") from None
-    except json.JSONDecodeError as exc:
-        raise _damaged(path, f"not JSON: {exc}") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    cell = info.get("cell") if isinstance(info, dict) else None
-    if not isinstance(cell, dict) or not isinstance(cell.get("agent"), str):
-        raise _damaged(path, "no cell.agent")
-    return info
 
 
 def _read_visits(path: Path, npz: bool) -> np.ndarray:
@@ -168,11 +152,13 @@ def _read_inputs(out: Path) -> _Inputs:
     cells = out / "cells"
     if not cells.is_dir():
         return inputs
-    inputs.dqn = [_read_dqn_cell(run, info) for run, info in list(_dqn_cells(out))[:MAX_Q_CELLS]]
+    q_cells = _q_cells(out)
+    inputs.dqn = [_read_q_cell(*cell) for cell in q_cells[:MAX_Q_CELLS]]
     for path in sorted(cells.glob("*/trajectory_*.csv"))[:MAX_TRAJECTORIES]:
         inputs.trajectories.append((path, _read(path, TRAJECTORY_TEXT, TRAJECTORY_FINITE, TRAJECTORY_NUMBERS, ("ped",))))
     sources = [(p, p.parent.name + " (Q-learning, training)", True) for p in sorted(cells.glob("*/qtable.npz"))]
-    sources += [(p, p.parent.name + " (DQN, discretised, evaluation)", False) for p in sorted(cells.glob("*__dqn__*/eval_visits_*.npy"))]
+    sources += [(p, p.parent.name + " (DQN, discretised, evaluation)", False)
+                for folder, _, _ in q_cells for p in sorted(folder.path.glob("eval_visits_*.npy"))]  # fmt: skip
     inputs.visits = [(name, _read_visits(path, npz)) for path, name, npz in sources[:MAX_VISITS]]
     return inputs
 
@@ -186,20 +172,27 @@ def _read_summary(path: Path) -> pd.DataFrame | None:
     return _check(summary, path, numbers=tuple(dict.fromkeys(needed)))
 
 
-def _read_dqn_cell(run: Path, info: dict) -> tuple:
-    from hcdqn.agents.dqn import DQNAgent, best_checkpoint
+def _q_cells(out: Path) -> list[tuple]:
+    """(folder, run.json, kind) of each cell with a Q-network checkpoint; every run.json is read, and checked."""
+    from hcdqn.experiment import AGENT_KINDS, CellFolder
 
-    run_id = info.get("run_id")
-    if not isinstance(run_id, str) or run_id in ("", ".", "..") or Path(run_id).name != run_id or "\\" in run_id:
-        raise _damaged(run, f"run_id = {run_id!r} is not a plain name")
-    if not isinstance(info.get("task_config"), dict):
-        raise _damaged(run, "no task_config table")
+    cells = []
+    for folder in CellFolder.all_in(out):
+        info = folder.info(tuple(AGENT_KINDS))
+        kind = AGENT_KINDS[info["cell"]["agent"]]
+        if kind.q_network and folder.checkpoint.exists():
+            cells.append((folder, info, kind))
+    return cells
+
+
+def _read_q_cell(folder, info: dict, kind) -> tuple:
+    """(run_id, config, its greedy policy at its angle)."""
     try:
         config = resolve_config(info["task_config"])
     except ConfigError as exc:
-        raise ConfigError(f"{run}: task_config: {exc}") from None
-    agent = DQNAgent.load(best_checkpoint(run.parent / "agent.pt"), observation_space(config), action_space(config))
-    return run_id, config, agent
+        raise ConfigError(f"{folder.run_json}: task_config: {exc}") from None
+    agent = kind.load(folder, info, observation_space(config), action_space(config))
+    return info["run_id"], config, kind.at_angle(agent, float(info["cell"]["svo_deg"]))
 
 
 def probe_snapshot(config: dict, speed: float, distance: float) -> Snapshot:
@@ -210,14 +203,6 @@ def probe_snapshot(config: dict, speed: float, distance: float) -> Snapshot:
     ped = PedestrianState("probe", distance, 0.0, 0.0, 1.3, math.pi / 2, CROSSING, 0.0)
     half = config["crosswalk"]["width_m"] / 2
     return Snapshot(0.0, ego, [ped], [(centre - half, centre + half)], config["road"]["length_m"])
-
-
-def _dqn_cells(out: Path):
-    """(run.json, its contents) of each DQN cell with a checkpoint; every run.json is read, and checked."""
-    for run in sorted((out / "cells").glob("*/run.json")):
-        info = _read_json(run)
-        if info["cell"]["agent"] == "dqn" and (run.parent / "agent.pt").exists():
-            yield run, info
 
 
 def plot_q_values(cells: list, plots: Path) -> list[Path]:
@@ -352,7 +337,7 @@ def plot_risk(plots: Path) -> Path:
 
 
 def _by_scene(summary: pd.DataFrame) -> bool:
-    return "scenario" in summary and summary["scenario"].nunique() > 1
+    return "scene" in summary and summary["scene"].nunique() > 1
 
 
 def _sweep_groups(summary: pd.DataFrame) -> list[str] | None:
@@ -360,7 +345,7 @@ def _sweep_groups(summary: pd.DataFrame) -> list[str] | None:
     scenes = _by_scene(summary)
     if summary["svo_deg"].nunique() < (3 if scenes else 2):
         return None
-    return ["env_id", "scenario", "agent"] if scenes else ["env_id", "agent"]
+    return ["env_id", "scene", "agent"] if scenes else ["env_id", "agent"]
 
 
 def plot_sweep(plots: Path, summary: pd.DataFrame) -> Path | None:
@@ -411,11 +396,11 @@ def plot_scenes(plots: Path, summary: pd.DataFrame) -> Path | None:
     fig, axes = plt.subplots(len(envs), 2, figsize=(14, 3.6 * len(envs)), squeeze=False)
     for row, env_id in zip(axes, envs):
         rows = summary[summary["env_id"] == env_id]
-        scenes = list(dict.fromkeys(rows["scenario"]))
+        scenes = list(dict.fromkeys(rows["scene"]))
         policies = list(dict.fromkeys(zip(rows["agent"], rows["svo_deg"])))
         width = 0.8 / len(policies)
         for i, (agent, svo) in enumerate(policies):
-            mine = rows[(rows["agent"] == agent) & (rows["svo_deg"] == svo)].set_index("scenario").reindex(scenes)
+            mine = rows[(rows["agent"] == agent) & (rows["svo_deg"] == svo)].set_index("scene").reindex(scenes)
             x = np.arange(len(scenes)) + (i - (len(policies) - 1) / 2) * width
             rate = mine["collision_rate"]
             yerr = [np.clip(rate - mine["collision_wilson_low"], 0, None), np.clip(mine["collision_wilson_high"] - rate, 0, None)]

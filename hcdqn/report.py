@@ -59,8 +59,8 @@ def provenance_line(store: ResultsStore) -> str:
 
 def _scene_labels(summary: pd.DataFrame) -> list[str]:
     """Each row's scene name, with its id where one name stands for several scenes."""
-    ids = summary.groupby(["env_id", "scenario"])["scene_id"].transform("nunique")
-    return [f"{name} ({scene_id[:6]})" if n > 1 else str(name) for name, scene_id, n in zip(summary["scenario"], summary["scene_id"], ids)]
+    ids = summary.groupby(["env_id", "scene"])["scene_id"].transform("nunique")
+    return [f"{name} ({scene_id[:6]})" if n > 1 else str(name) for name, scene_id, n in zip(summary["scene"], summary["scene_id"], ids)]
 
 
 def _collision(r) -> str:

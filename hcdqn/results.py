@@ -19,10 +19,10 @@ import pandas as pd
 from hcdqn.errors import ConfigError
 from hcdqn.metrics import METRIC_NAMES
 
-EPISODE_COLUMNS = ["run_id", "eval_id", "env_id", "backend", "agent", "svo_deg", "seed", "scenario", "scene_id", "episode",
+EPISODE_COLUMNS = ["run_id", "eval_id", "env_id", "backend", "agent", "svo_deg", "seed", "scene", "scene_id", "episode",
                    *METRIC_NAMES]  # fmt: skip
 TRAINING_COLUMNS = ["run_id", "step", "episode", "return", "collision", "length", "epsilon", "loss", "q_mean"]
-SUMMARY_KEYS = ["env_id", "scenario", "scene_id", "agent", "svo_deg"]
+SUMMARY_KEYS = ["env_id", "scene", "scene_id", "agent", "svo_deg"]
 
 
 def ensure_writable(folder: str | Path, flag: str = "--out") -> Path:
@@ -150,7 +150,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Per (env_id, scenario, agent, svo_deg): n, mean, std and a 95% CI half-width of each metric,
+    """Per (env_id, scene, agent, svo_deg): n, mean, std and a 95% CI half-width of each metric,
     and the collision rate with its Wilson 95% interval."""
     rows = []
     for keys, group in episodes.groupby(SUMMARY_KEYS, sort=True, dropna=False):

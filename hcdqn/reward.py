@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 from hcdqn.interface import PedestrianState, Snapshot
 from hcdqn.risk import RiskParams, collision_risk
+from hcdqn.svo import svo_mix
 
 
 @dataclass(slots=True)
@@ -54,7 +55,7 @@ def added_waiting(previous: Snapshot, current: Snapshot) -> float:
 
 
 class SvoReward:
-    """The SVO reward for one config, with its weights and cos/sin(phi) computed once."""
+    """The SVO reward for one config."""
 
     def __init__(self, config: dict, params: RiskParams, dt: float) -> None:
         w = config["reward"]
@@ -63,8 +64,7 @@ class SvoReward:
         self.time_penalty, self.arrival_bonus = w["time_penalty"], w["arrival_bonus"]
         self.ego_collision, self.ped_collision = w["ego_collision_penalty"], w["ped_collision_penalty"]
         self.risk_weight, self.wait_weight, self.w_min = w["risk_weight"], w["wait_weight"], w["heading_weight_min"]
-        phi = math.radians(config["svo"]["angle_deg"])
-        self.cos_phi, self.sin_phi = math.cos(phi), math.sin(phi)
+        self.svo_deg = config["svo"]["angle_deg"]
 
     def __call__(self, previous: Snapshot, current: Snapshot, success: bool) -> RewardTerms:
         collision = current.collision
@@ -84,6 +84,6 @@ class SvoReward:
         r_ped = -self.risk_weight * weighted - self.ped_collision * collision
         if self.wait_weight:
             r_ped -= self.wait_weight * added_waiting(previous, current)
-        reward = self.cos_phi * r_ego + self.sin_phi * r_ped
+        reward = svo_mix(r_ego, r_ped, self.svo_deg)
         return RewardTerms(reward, r_ego, r_ped, max_risk, collision)
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from hcdqn.errors import ConfigError
+from hcdqn.errors import ConfigError, deprecated
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -486,6 +486,14 @@ def validate_table(values: Any, schema: dict[str, Field], prefix: str) -> dict:
     """Check a flat table of values (e.g. a scripted pedestrian) against `schema`; returns the validated values."""
     check_keys(values, schema, prefix)
     return {key: schema[key].parse(f"{prefix}.{key}", value) for key, value in values.items()}
+
+
+def scene_argument(scene: str | None, scenario: str | None) -> str | None:
+    """An env's `scene` argument (a scene file's name or path), or its deprecated spelling `scenario`."""
+    if scenario is None:
+        return scene
+    deprecated("scenario=", "scene=")
+    return scenario if scene is None else scene
 
 
 def parse_svo(value: Any, name: str = "svo") -> float:

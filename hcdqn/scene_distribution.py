@@ -9,15 +9,19 @@ A config that does not vary draws nothing, so fixed scenes keep their episodes.
 Nothing is checked at a draw that was not checked up front: ``resolve_config`` checks the
 rules between keys for every value a draw can give (``hcdqn.scenario.check_consistency``), and
 a backend checks its own rules on ``combinations`` of the keys they read.
+
+``draw_episode`` is the part of a reset that every backend shares.
 """
 
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 
 import numpy as np
 
 from hcdqn.errors import ConfigError
+from hcdqn.pedestrian_model import PedestrianSpec, SceneOptions, draw_pedestrians
 from hcdqn.scenario import (
     VARYING_KEYS,
     at_end,
@@ -30,6 +34,7 @@ from hcdqn.scenario import (
     resolve_config,
     scenario_overrides,
 )
+from hcdqn.task import CrossingTask
 
 
 def _dotted_keys(table: dict, prefix: str = ""):
@@ -92,6 +97,40 @@ class SceneDistribution:
     def concrete(self) -> list[dict]:
         """Every scene at both ends of its distributions."""
         return [at_end(v, end) for v in self.variants for end in (0, -1)]
+
+
+@dataclass(frozen=True)
+class Episode:
+    """What a reset draws, the same on every backend."""
+
+    scene_name: str
+    scene: dict  # the episode's concrete config
+    task: CrossingTask
+    options: SceneOptions  # the reset options, read against `scene`
+    pedestrians: list[PedestrianSpec]
+    ego_speed: float  # [m/s]
+
+
+def draw_episode(scenes: SceneDistribution, rng: np.random.Generator, options, check=None) -> Episode:
+    """The episode a reset starts, with `options` (``reset(options=...)``) read against the scene
+    it draws: the scene, then its pedestrians, then the ego's speed, each from `rng`; scripted
+    pedestrians and speed replace the drawn ones (which are drawn all the same). `check(scene,
+    options)`, a backend's own check of the options, runs before the pedestrians are drawn."""
+    name, scene = scenes.draw(rng)
+    task = CrossingTask(scene)
+    parsed = SceneOptions.parse(options, scene)
+    if check is not None:
+        check(scene, parsed)
+    pedestrians = draw_pedestrians(rng, scene)
+    speed = float(rng.uniform(*scene["ego"]["initial_speed_mps"]))
+    return Episode(
+        name,
+        scene,
+        task,
+        parsed,
+        pedestrians if parsed.pedestrians is None else parsed.pedestrians,
+        speed if parsed.ego_speed is None else parsed.ego_speed,
+    )
 
 
 def combinations(config: dict, keys) -> list[dict]:

@@ -35,9 +35,9 @@ from hcdqn.errors import ConfigError
 from hcdqn.results import EPISODE_COLUMNS, TRAINING_COLUMNS, atomic_write_text, code_version, package_versions, summarize
 
 STORE_NAME = "results.sqlite"
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"  # 2: the scene column (was scenario)
 KINDS = ("experiment", "evaluations")  # a folder of `run`/`compare`/`train`, or of `evaluate` alone
-TEXT_COLUMNS = ("run_id", "eval_id", "env_id", "backend", "agent", "scenario", "scene_id")  # never parsed as numbers
+TEXT_COLUMNS = ("run_id", "eval_id", "env_id", "backend", "agent", "scene", "scene_id")  # never parsed as numbers
 CELLS_COLUMNS = ["run_id", "status", "error", "wall_s", "finished"]
 
 
@@ -256,23 +256,23 @@ class ResultsStore:
         with self.transaction() as db:
             self._put_evaluation(db, evaluation)
 
-    def _put_evaluation(self, db: sqlite3.Connection, evaluation: dict) -> None:
-        """`evaluation`: eval_key, cell_key, run_id, source, env_id, scene (name, scene_id, keys),
-        episodes, seed_base, content and rows (each with every EPISODE_COLUMNS key but eval_id and scene_id)."""
+    def check_evaluation(self, evaluation: dict) -> None:
+        """Refuse `evaluation` (its rows not needed) before it runs, where recording it would be refused."""
+        self._refuse_conflicts(self.db, evaluation)
+
+    def _refuse_conflicts(self, db: sqlite3.Connection, evaluation: dict) -> None:
+        """A second name for a scene of this folder, or a second evaluation of one cell, env and
+        scene with other episodes, seeds or source (the summary would pool them)."""
         scene = evaluation["scene"]
         named = db.execute("SELECT name FROM scenes WHERE env_id = ? AND scene_id = ?", (evaluation["env_id"], scene["scene_id"])).fetchone()
-        if named is None:
-            db.execute("INSERT INTO scenes VALUES (?, ?, ?, ?)",
-                       (evaluation["env_id"], scene["scene_id"], scene["name"], json.dumps(canonical(scene["keys"]))))  # fmt: skip
-        elif named[0] != scene["name"]:
+        if named is not None and named[0] != scene["name"]:
             raise ConfigError(
                 f"scene '{scene['name']}' on {evaluation['env_id']} is the scene '{named[0]}' of this folder (the same resolved "
                 f"keys, scene_id {scene['scene_id'][:12]}); allowed: one name per scene (use '{named[0]}', or another --out)"
             )
-        key = evaluation["eval_key"]
         overlap = db.execute(
             "SELECT source, episodes, seed_base FROM evaluations WHERE cell_key = ? AND env_id = ? AND scene_id = ? AND eval_key != ?",
-            (evaluation["cell_key"], evaluation["env_id"], scene["scene_id"], key),
+            (evaluation["cell_key"], evaluation["env_id"], scene["scene_id"], evaluation["eval_key"]),
         ).fetchone()
         if overlap is not None:  # the summary would pool them: the same episodes twice, or evaluation with validation seeds
             source, episodes, seed_base = overlap
@@ -283,6 +283,15 @@ class ResultsStore:
                 f"on {evaluation['env_id']} in scene '{scene['name']}'; allowed: the same evaluation again (it replaces them), "
                 "or another --out"
             )
+
+    def _put_evaluation(self, db: sqlite3.Connection, evaluation: dict) -> None:
+        """`evaluation`: eval_key, cell_key, run_id, source, env_id, scene (name, scene_id, keys),
+        episodes, seed_base, content and rows (each with every EPISODE_COLUMNS key but eval_id and scene_id)."""
+        self._refuse_conflicts(db, evaluation)
+        scene, key = evaluation["scene"], evaluation["eval_key"]
+        if db.execute("SELECT 1 FROM scenes WHERE env_id = ? AND scene_id = ?", (evaluation["env_id"], scene["scene_id"])).fetchone() is None:
+            db.execute("INSERT INTO scenes VALUES (?, ?, ?, ?)",
+                       (evaluation["env_id"], scene["scene_id"], scene["name"], json.dumps(canonical(scene["keys"]))))  # fmt: skip
         db.execute("DELETE FROM episodes WHERE eval_key = ?", (key,))
         db.execute("DELETE FROM evaluations WHERE eval_key = ?", (key,))
         fields = ("eval_key", "cell_key", "run_id", "source", "env_id")
@@ -300,7 +309,7 @@ class ResultsStore:
 
     # -- reading and exporting -----------------------------------------------------------
     def episodes(self) -> pd.DataFrame:
-        order = "run_id, env_id, scenario, scene_id, svo_deg, eval_id, episode"
+        order = "run_id, env_id, scene, scene_id, svo_deg, eval_id, episode"
         cols = ", ".join(f'"{c}"' for c in EPISODE_COLUMNS)
         return self._typed(pd.read_sql_query(f"SELECT {cols} FROM episodes ORDER BY {order}", self.db), EPISODE_COLUMNS)
 

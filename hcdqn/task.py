@@ -40,7 +40,7 @@ class CrossingTask:
         self.observe = ObservationLayout(config).encode
         self.svo_reward = SvoReward(config, self.risk_params, self.dt)
         self.previous: Snapshot | None = None
-        self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)
+        self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m, config["svo"]["angle_deg"])
         self.done = False
 
     def acceleration(self, action) -> float:
@@ -56,7 +56,7 @@ class CrossingTask:
     def begin(self, snapshot: Snapshot) -> dict:
         """Start an episode at `snapshot`; returns the reset ``info``."""
         self.previous = snapshot
-        self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m)
+        self.metrics = EpisodeMetrics(self.risk_params.half_corridor_m, self.config["svo"]["angle_deg"])
         self.metrics.update(snapshot)
         self.done = False
         return self._info(snapshot, 0.0, 0.0, 0.0, False)
@@ -65,7 +65,7 @@ class CrossingTask:
         success = snapshot.ego.s >= snapshot.route_length and not snapshot.collision
         terms = self.svo_reward(self.previous, snapshot, success)
         self.previous = snapshot
-        self.metrics.update(snapshot, terms.reward, terms.risk, terms.r_ego, terms.r_ped)
+        self.metrics.update(snapshot, terms.risk, terms.r_ego, terms.r_ped)
         terminated = success or snapshot.collision
         truncated = not terminated and snapshot.time_s >= self.config["duration_s"] - 1e-9
         info = self._info(snapshot, terms.r_ego, terms.r_ped, terms.risk, success)
@@ -104,6 +104,6 @@ class CrossingEnv(Protocol):
     last_snapshot: Snapshot | None  # the scene after the last reset or step
 
     @classmethod
-    def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
+    def resolved_config(cls, config: dict | None = None, scene: str | None = None) -> dict:
         """The config an env made with these arguments would have, checked, without building it."""
         ...

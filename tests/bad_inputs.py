@@ -27,7 +27,7 @@ def spec_case(cid: str, text: str, expected: str, files: dict | None = None):
 
 
 def scenario_case(cid: str, text, expected: str, env: str = "crosswalk-v0"):
-    args = ["compare", "--env", env, "--agents", "yield", "--episodes", "1", "--scenario", "{d}/s.toml", "--out", "{d}/out"]
+    args = ["compare", "--env", env, "--agents", "yield", "--episodes", "1", "--scene", "{d}/s.toml", "--out", "{d}/out"]
     return (cid, "cli", (args, {"s.toml": text}), expected)
 
 
@@ -50,8 +50,10 @@ CASES = [
     compare_case("svo-repeated", ["--svo", "egoistic,0", "--out", "{d}/o"], "svo = [0.0, 0.0] is invalid; allowed: distinct values"),
     compare_case("svo-nan", ["--svo", "nan", "--out", "{d}/o"], "svo = nan is invalid"),
     compare_case("agents-unknown", ["--agents", "ppo", "--out", "{d}/o"], "agent = 'ppo' is invalid; allowed: one of dqn"),
+    compare_case("device-unknown", ["--device", "tpu", "--out", "{d}/o"], "device = 'tpu' is invalid; allowed: one of 'cpu', 'cuda', 'auto'"),
+    compare_case("dqn-svo-key-in-dqn", ["--dqn", "svo_range_ends=0.2", "--out", "{d}/o"], "dqn.svo_range_ends is invalid; allowed: dqn_svo.svo_range_ends"),
     compare_case("dqn-svo-angle-outside-its-range", ["--agents", "dqn-svo", "--svo", "-60", "--out", "{d}/o"],
-                 "svo = -60 is invalid for agent 'dqn-svo'; allowed: angles in dqn.svo_range_deg [-45, 90]"),
+                 "svo = -60 is invalid for agent 'dqn-svo'; allowed: angles in dqn_svo.svo_range_deg [-45, 90]"),
     compare_case("agents-empty", ["--agents", "", "--out", "{d}/o"], "agents = [] is invalid; allowed: a non-empty list"),
     compare_case("agents-repeated", ["--agents", "constant,constant", "--out", "{d}/o"], "agents = ['constant', 'constant'] is invalid; allowed: distinct"),
     compare_case("seeds-repeated", ["--seeds", "0,0", "--out", "{d}/o"], "seeds = [0, 0] is invalid; allowed: distinct values"),
@@ -74,7 +76,7 @@ CASES = [
                  "--ray-address = '127.0.0.1:1': cannot connect"),  # fmt: skip
     compare_case("ray-address-auto-no-cluster", ["--agents", "yield", "--engine", "ray", "--ray-address", "auto", "--out", "{d}/o"],
                  "--ray-address = 'auto': no Ray cluster there"),  # fmt: skip
-    compare_case("scenario-missing", ["--scenario", "nowhere.toml", "--out", "{d}/o"], "scenario 'nowhere.toml' not found"),
+    compare_case("scenario-missing", ["--scene", "nowhere.toml", "--out", "{d}/o"], "scenario 'nowhere.toml' not found"),
     compare_case("dqn-flag-unknown-key", ["--dqn", "nsteps=3", "--out", "{d}/o"], "unknown key 'dqn.nsteps'; allowed: total_steps"),
     compare_case("dqn-flag-bad-value", ["--dqn", "n_steps=0", "--out", "{d}/o"], "dqn.n_steps = 0 is invalid; allowed: an integer in [1, 1000]"),
     compare_case("dqn-flag-no-value", ["--dqn", "n_steps", "--out", "{d}/o"], "--dqn = 'n_steps' is invalid; allowed: KEY=VALUE pairs"),
@@ -143,19 +145,21 @@ CASES = [
     spec_case("spec-dqn-grad-nan", SPEC + "[dqn]\nmax_grad_norm = nan\n", "dqn.max_grad_norm = nan is invalid"),
     spec_case("spec-dqn-interval-negative", SPEC + "[dqn]\ntarget_update_interval = -5\n", "dqn.target_update_interval = -5 is invalid"),
     spec_case("spec-dqn-learning-starts", SPEC + "[dqn]\nlearning_starts = -1\n", "dqn.learning_starts = -1 is invalid"),
-    spec_case("spec-dqn-threads", SPEC + "[dqn]\ntorch_threads = 0\n", "dqn.torch_threads = 0 is invalid"),
+    spec_case("spec-dqn-validation-interval", SPEC + "[dqn]\nvalidation_interval = 500\n",
+              "dqn.validation_interval = 500 is invalid in an experiment; allowed: leave it out (set by the spec's validation_interval)"),
     spec_case("spec-dqn-batch-over-buffer", SPEC + "[dqn]\nbatch_size = 256\nbuffer_size = 100\n", "dqn.batch_size = 256 is invalid; allowed: at most dqn.buffer_size (100)"),
-    spec_case("spec-dqn-device", SPEC + '[dqn]\ndevice = "tpu"\n', "dqn.device = 'tpu' is invalid; allowed: one of 'cpu', 'cuda', 'auto'"),
+    spec_case("spec-dqn-svo-key-in-dqn", SPEC + "[dqn]\nsvo_range_ends = 0.2\n", "dqn.svo_range_ends is invalid; allowed: dqn_svo.svo_range_ends"),
+    spec_case("spec-dqn-svo-unknown-key", SPEC + "[dqn_svo]\nsvo_q = 'per-term'\n", "unknown key 'dqn_svo.svo_q'"),
     spec_case("spec-dqn-total-steps", SPEC + "[dqn]\ntotal_steps = 5\n", "dqn.total_steps = 5 is invalid in an experiment; allowed: leave it out"),
     spec_case("spec-qlearning-seed", SPEC + "[qlearning]\nseed = 5\n", "qlearning.seed = 5 is invalid in an experiment"),
     spec_case("spec-variant-dqn-seed", SPEC + 'variants = [{name = "a", dqn = {seed = 1}}]\n', "dqn.seed = 1 is invalid in an experiment"),
     spec_case("spec-qlearning-gamma", SPEC + "[qlearning]\ngamma = 2\n", "qlearning.gamma = 2 is invalid; allowed: a number in [0, 1]"),
     spec_case("spec-qlearning-bins", SPEC + "[qlearning]\nspeed_bins = 0\n", "qlearning.speed_bins = 0 is invalid"),
     spec_case("spec-qlearning-unknown", SPEC + "[qlearning]\nalpha = 0.1\n", "unknown key 'qlearning.alpha'"),
-    spec_case("spec-sumo-net-missing", 'envs = ["sumo-crosswalk-v0"]\n[scenario.sumo]\nnet = "moon"\n', "sumo.net = 'moon'"),
-    spec_case("spec-sumo-net-broken", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scenario.sumo]\nnet = "{d}/broken.net.xml"\n',
+    spec_case("spec-sumo-net-missing", 'envs = ["sumo-crosswalk-v0"]\n[scene.sumo]\nnet = "moon"\n', "sumo.net = 'moon'"),
+    spec_case("spec-sumo-net-broken", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scene.sumo]\nnet = "{d}/broken.net.xml"\n',
               "is not valid XML", BAD_NET),  # fmt: skip
-    spec_case("spec-sumo-net-not-a-net", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scenario.sumo]\nnet = "{d}/plain.xml"\n',
+    spec_case("spec-sumo-net-not-a-net", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scene.sumo]\nnet = "{d}/plain.xml"\n',
               "has no road network", BAD_NET),  # fmt: skip
     # -- saved runs, checkpoints and cell folders (``{run}`` holds dqn, qlearning and yield cells)
     evaluate_case("evaluate-episodes-zero", DQN_CELL, ["--episodes", "0"], "--episodes = 0 is invalid; allowed: an integer >= 1"),
@@ -167,12 +171,12 @@ CASES = [
      {"native/run.json": '{"run_id": "n", "cell": {"agent": "native", "env_id": "sumo-crosswalk-v0", "svo_deg": 45, "seed": 0}, "task_config": {}}'}),
      "agent = 'native' is invalid on crosswalk-v0"),  # fmt: skip
     ("evaluate-run-json-invalid", "cli", (["evaluate", "{d}/r", "--env", "crosswalk-v0", "--out", "{d}/ev"], {"r/run.json": "{not json"}),
-     "run {d}/r: run.json is damaged"),  # fmt: skip
+     "{d}/r/run.json: damaged (not JSON"),  # fmt: skip
     ("evaluate-run-json-unknown-agent", "cli", (["evaluate", "{d}/r", "--env", "crosswalk-v0", "--out", "{d}/ev"],
      {"r/run.json": '{"run_id": "r", "cell": {"agent": "ppo", "env_id": "crosswalk-v0", "svo_deg": 0, "seed": 0}, "task_config": {}}'}),
-     "agent = 'ppo' in run.json is invalid"),  # fmt: skip
+     "{d}/r/run.json: agent = 'ppo' is invalid; allowed: one of dqn, dqn-svo"),  # fmt: skip
     ("evaluate-run-json-missing-keys", "cli", (["evaluate", "{d}/r", "--env", "crosswalk-v0", "--out", "{d}/ev"], {"r/run.json": '{"cell": {}}'}),
-     "run.json is damaged (KeyError"),  # fmt: skip
+     "{d}/r/run.json: damaged (no cell.agent)"),  # fmt: skip
     ("evaluate-missing-qtable", "cell", (Q_CELL, "delete", "qtable.npz"), "no qtable.npz"),
     ("evaluate-corrupt-qtable", "cell", (Q_CELL, "garble", "qtable.npz"), "qtable.npz is damaged"),
     ("evaluate-corrupt-checkpoint", "cell", (DQN_CELL, "garble", "agent.pt", "agent_best.pt"), "corrupt or unreadable"),
@@ -182,7 +186,7 @@ CASES = [
     evaluate_case("evaluate-into-a-file", DQN_CELL, ["--out", "{d}/plain.toml"], "--out {d}/plain.toml: not writable"),
     evaluate_case("evaluate-store-not-a-database", DQN_CELL, ["--out", "{d}/bad"], "results.sqlite: not an hcdqn results database"),
     evaluate_case("evaluate-store-is-a-folder", DQN_CELL, ["--out", "{d}/dir"], "results.sqlite: is a folder"),
-    evaluate_case("evaluate-one-scene-two-names", DQN_CELL, ["--out", "{run}", "--scenario", "{d}/plain.toml"],
+    evaluate_case("evaluate-one-scene-two-names", DQN_CELL, ["--out", "{run}", "--scene", "{d}/plain.toml"],
                   "is the scene 'default' of this folder"),
     ("report-empty-store", "cli", (["report", "{d}/empty"], {}), "an empty results.sqlite"),
     ("report-no-folder", "cli", (["report", "{d}/nowhere"], {}), "report: {d}/nowhere: no such folder"),
@@ -192,10 +196,10 @@ CASES = [
     ("report-out-no-folder", "cli", (["report", "{run}", "--out", "{d}/nowhere/x.md"], {}), "--out {d}/nowhere/x.md: cannot be written"),
     ("evaluate-overlapping-seeds", "cli", (["evaluate", "{run}/cells/{cell:crosswalk-v0__yield__seed0}", "--env", "crosswalk-v0",
      "--episodes", "3", "--out", "{run}"], {}), "already holds 1 episodes (seeds from 1,000,000) of this cell, from the same folder"),  # fmt: skip
-    spec_case("spec-eval-scenes-one-name", 'envs = ["crosswalk-v0"]\nagents = ["yield"]\neval_scenarios = ["crowd", "{d}/my/crowd.toml"]\n',
-              "eval_scenarios: 'crowd' and '{d}/my/crowd.toml' have the same name", {"my/crowd.toml": "[pedestrians]\ncount = [3, 3]\n"}),
-    spec_case("spec-eval-scenes-one-scene", 'envs = ["crosswalk-v0"]\nagents = ["yield"]\neval_scenarios = ["default", "{d}/plain.toml"]\n',
-              "eval_scenarios: 'default' and '{d}/plain.toml' are the same scene"),
+    spec_case("spec-eval-scenes-one-name", 'envs = ["crosswalk-v0"]\nagents = ["yield"]\neval_scenes = ["crowd", "{d}/my/crowd.toml"]\n',
+              "eval_scenes: 'crowd' and '{d}/my/crowd.toml' have the same name", {"my/crowd.toml": "[pedestrians]\ncount = [3, 3]\n"}),
+    spec_case("spec-eval-scenes-one-scene", 'envs = ["crosswalk-v0"]\nagents = ["yield"]\neval_scenes = ["default", "{d}/plain.toml"]\n',
+              "eval_scenes: 'default' and '{d}/plain.toml' are the same scene"),
     ("resume-no-store", "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--resume", "--no-plots"],
      {"spec.toml": SPEC, "out/notes.txt": "x"}), "--resume: {d}/out has no results.sqlite"),  # fmt: skip
     ("resume-foreign-episodes", "cli", (["run", "{d}/spec.toml", "--out", "{d}/out", "--resume", "--no-plots"],
@@ -262,6 +266,13 @@ CASES = [
         ]
     ],
 ]
+
+
+def needs_extra(case) -> tuple[str, str] | None:
+    """(module, extra) that a case needs beyond the core install, or None: ``--engine ray`` needs ray."""
+    _, kind, payload, _ = case
+    args = payload[0] if kind == "cli" else []
+    return ("ray", "ray") if "--engine" in args and args[args.index("--engine") + 1] == "ray" else None
 
 
 # -- laying out a case ---------------------------------------------------------------

@@ -1,4 +1,4 @@
-import math
+import random
 
 import gymnasium as gym
 import numpy as np
@@ -15,13 +15,12 @@ from hcdqn.agents.dqn import (
     ReplayBuffer,
     as_score,
     best_checkpoint,
-    epsilon_at,
+    make_q_network,
     make_vector_env,
-    td_targets,
     train,
 )
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
-from hcdqn.agents.replay import NStepWindow, PrioritizedReplayBuffer
+from hcdqn.agents.replay import Batch, NStepWindow
 from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
 from hcdqn.errors import ConfigError
 from hcdqn.interface import ObservationLayout
@@ -29,6 +28,7 @@ from hcdqn.scenario import default_config
 from helpers import CROSSING, DONE, WAITING, ped, snapshot
 
 CONFIG = default_config()
+FLAT = {"encoder": "mlp", "dueling": False}  # a plain MLP: the chain's observations are not hcdqn's layout
 
 
 class Chain(gym.Env):
@@ -58,7 +58,7 @@ class Chain(gym.Env):
 
 def train_on_the_chain(**overrides) -> DQNAgent:
     cfg = DQNConfig(total_steps=2500, learning_starts=200, hidden_sizes=(32,), target_update_interval=100,
-                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, **overrides)  # fmt: skip
+                    exploration_fraction=0.5, learning_rate=2e-3, gamma=0.9, seed=1, **(FLAT | overrides))  # fmt: skip
     return train(make_vector_env([Chain]), cfg)
 
 
@@ -71,6 +71,16 @@ def greedy_moves_to_the_end(agent: DQNAgent, limit: int = 7) -> int | None:
         if terminated:
             return steps if reward == 1.0 else None
     return None
+
+
+def td_target(agent: DQNAgent, batch: Batch) -> torch.Tensor:
+    """The DQN target, written out: r + gamma^h (1 - terminated) Q_target(s', a*), a* greedy for the
+    online network (double DQN) or the target."""
+    with torch.no_grad():
+        next_q = agent.target(batch.next_obs)
+        best = (agent.q(batch.next_obs) if agent.cfg.double_dqn else next_q).argmax(1, keepdim=True)
+        bootstrap = agent.cfg.gamma**batch.horizon * (1 - batch.terminated) * next_q.gather(1, best).squeeze(1)
+        return batch.rewards + bootstrap
 
 
 def peek(buffer: ReplayBuffer, draw):
@@ -87,13 +97,26 @@ def test_dqn_learns_a_short_chain():
     assert agent.step >= 2500 and agent.updates > 0
 
 
-def test_bootstrapping_on_truncation_but_not_termination():
-    rewards = torch.tensor([1.0, 1.0])
-    next_q = torch.tensor([[2.0, 5.0], [2.0, 5.0]])
-    terminated = torch.tensor([1.0, 0.0])  # a truncated transition stores terminated = 0
-    assert td_targets(rewards, next_q, terminated, 0.9).tolist() == pytest.approx([1.0, 1.0 + 0.9 * 5.0])
-    online = torch.tensor([[3.0, 1.0], [3.0, 1.0]])  # double DQN: the online net picks action 0
-    assert td_targets(rewards, next_q, terminated, 0.9, online).tolist() == pytest.approx([1.0, 1.0 + 0.9 * 2.0])
+@pytest.mark.parametrize("double_dqn", [True, False])
+def test_the_update_bootstraps_on_truncation_but_not_termination(double_dqn):
+    """The update's Huber loss is on the target 1 (terminated) and 1 + 0.9 Q_target(s', a*) (truncated:
+    stored with terminated = 0), a* the online network's greedy action (double DQN) or the target's."""
+    cfg = DQNConfig(hidden_sizes=(8,), gamma=0.9, batch_size=2, double_dqn=double_dqn, **FLAT)
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg)
+    with torch.no_grad():
+        agent.q[-1].bias += torch.tensor([10.0, 0.0])  # online: action 0
+        agent.target[-1].bias += torch.tensor([0.0, 10.0])  # target: action 1
+    s = torch.eye(6)
+    batch = Batch(s[:2], torch.tensor([1, 1]), torch.tensor([1.0, 1.0]), s[2:4], torch.tensor([1.0, 0.0]), torch.ones(2))
+    with torch.no_grad():
+        q_taken = agent.q(batch.obs)[:, 1]
+        next_q = agent.target(s[3])
+    bootstrap = next_q[0] if double_dqn else next_q.max()
+    assert bootstrap == next_q[1 - int(double_dqn)]
+    loss, q = agent.update(batch)
+    assert torch.equal(q, q_taken) and agent.updates == 1
+    expected = F.smooth_l1_loss(q_taken, torch.stack((torch.tensor(1.0), 1.0 + 0.9 * bootstrap)))
+    assert float(loss) == pytest.approx(expected.item(), rel=1e-6)
 
 
 def test_trainer_stores_the_final_observation_and_only_termination():
@@ -102,7 +125,7 @@ def test_trainer_stores_the_final_observation_and_only_termination():
             obs, r, term, trunc, info = super().step(1)
             return obs, r, term, self.t >= 2, info  # truncates after 2 steps, before the chain's end
 
-    cfg = DQNConfig(total_steps=6, learning_starts=100, buffer_size=16, batch_size=8, seed=0)
+    cfg = DQNConfig(total_steps=6, learning_starts=100, buffer_size=16, batch_size=8, seed=0, **FLAT)
     agent = train(make_vector_env([lambda: Stub(n=10)]), cfg)
     buf = agent.buffer
     assert buf.size == 6 and not buf.terminated[:6].any()  # truncation is not termination
@@ -118,10 +141,11 @@ def test_n_step_window_sums_rewards_and_releases_what_is_left_at_an_episode_end(
     for t in range(4):
         obs = np.array([[t, 0.0], [t, 1.0]], dtype=np.float32)
         done = np.array([t == 3, t == 1])
-        released = window.push(obs, obs + 1, np.array([t, 10 + t]), np.array([1.0, 2.0]) * (t + 1), done & [True, False], done)
-        out += list(zip(*released)) if released else []
+        step = Batch(obs, np.array([t, 10 + t]), np.array([1.0, 2.0]) * (t + 1), obs + 1, done & [True, False], 1.0)
+        released = window.push(step, done)
+        out += list(zip(*released)) if released is not None else []
     by_env = {0: [], 1: []}
-    for obs, next_obs, action, ret, terminated, horizon in out:
+    for obs, action, ret, next_obs, terminated, horizon in out:
         by_env[int(obs[1])].append((float(obs[0]), float(next_obs[0]), int(action), float(ret), bool(terminated), horizon))
     assert by_env[0] == [  # rewards 1, 2, 3, 4; the last two are what is left at the termination
         (0.0, 3.0, 0, 1 + gamma * 2 + gamma**2 * 3, False, 3.0),
@@ -140,24 +164,42 @@ def test_n_step_dqn_bootstraps_with_gamma_to_the_horizon_and_learns_the_chain():
     buf = agent.buffer
     assert set(buf.horizon[: buf.size].tolist()) == {1.0, 2.0, 3.0}
     assert greedy_moves_to_the_end(agent) == 5
-    obs_b, actions, rewards, next_obs, terminated_b, horizon = peek(buf, lambda: buf.sample(agent.cfg.batch_size))
+    batch = peek(buf, agent.sample)
+    expected = td_target(agent, batch)
     with torch.no_grad():
-        expected = rewards + 0.9**horizon * (1 - terminated_b) * agent.target(next_obs).gather(1, agent.q(next_obs).argmax(1, keepdim=True)).squeeze(1)
-        q_taken = agent.q(obs_b).gather(1, actions[:, None]).squeeze(1)
-    loss, _ = agent.update()
+        q_taken = agent.q(batch.obs).gather(1, batch.actions[:, None]).squeeze(1)
+    loss, _ = agent.update(agent.sample())
     assert float(loss) == pytest.approx(F.smooth_l1_loss(q_taken, expected).item(), rel=1e-5)
 
 
-def test_checkpoint_round_trip_and_resume(tmp_path):
-    cfg = DQNConfig(total_steps=600, learning_starts=100, hidden_sizes=(16,), seed=3, save_buffer=True)
-    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt")
+def test_checkpoint_round_trip_and_exact_resume(tmp_path):
+    cfg = DQNConfig(total_steps=600, learning_starts=100, hidden_sizes=(16,), seed=3, **FLAT)
+    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt", checkpoint_interval=250)
     loaded = DQNAgent.load(tmp_path / "a.pt")
     probes = np.eye(6, dtype=np.float32)
     assert np.array_equal(agent.act(probes), loaded.act(probes))
     assert loaded.step == agent.step == 600 and loaded.epsilon == pytest.approx(agent.epsilon)
-    assert loaded.buffer.size == agent.buffer.size
-    resumed = train(make_vector_env([Chain]), DQNConfig(**{**cfg.__dict__, "total_steps": 900}), agent=loaded)
-    assert resumed.step == 900 and resumed.updates > agent.updates
+    assert loaded.buffer.size == agent.buffer.size  # the checkpoint holds the replay buffer
+    longer = DQNConfig(**{**cfg.__dict__, "total_steps": 900})
+    updates = agent.updates
+    resumed = train(make_vector_env([Chain]), longer, agent=loaded)
+    continued = train(make_vector_env([Chain]), longer, agent=agent)  # in memory, uninterrupted
+    assert resumed.step == 900 and resumed.updates > updates
+    assert all(torch.equal(a, b) for a, b in zip(resumed.q.state_dict().values(), continued.q.state_dict().values()))
+    assert resumed.rng.bit_generator.state == continued.rng.bit_generator.state
+
+
+def test_the_agent_leaves_the_global_rngs_alone_and_initialises_from_its_seed():
+    random.seed(5), np.random.seed(5), torch.manual_seed(5)
+    states, threads = (random.getstate(), np.random.get_state()[1].copy(), torch.get_rng_state()), torch.get_num_threads()
+    cfg = DQNConfig(hidden_sizes=(16,), seed=7, **FLAT)
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg)
+    assert random.getstate() == states[0] and np.array_equal(np.random.get_state()[1], states[1])
+    assert torch.equal(torch.get_rng_state(), states[2]) and torch.get_num_threads() == threads
+    torch.manual_seed(7)  # what seeding the global RNG right before building the network gave
+    reference = make_q_network(6, 2, cfg)
+    assert all(torch.equal(a, b) for a, b in zip(agent.q.parameters(), reference.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(agent.target.parameters(), reference.parameters()))
 
 
 def test_checkpoint_errors(tmp_path):
@@ -165,15 +207,15 @@ def test_checkpoint_errors(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(ConfigError, match="corrupt or unreadable"):
         DQNAgent.load(bad)
-    agent = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(hidden_sizes=(8,)))
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(hidden_sizes=(8,), **FLAT))
     agent.save(tmp_path / "ok.pt")
     with pytest.raises(ConfigError, match=r"observation shape \(6,\) does not match the env's \(40,\)"):
         DQNAgent.load(tmp_path / "ok.pt", gym.spaces.Box(-1, 1, (40,), np.float32), gym.spaces.Discrete(2))
     with pytest.raises(ConfigError, match="file not found"):
         DQNAgent.load(tmp_path / "missing.pt")
     state = torch.load(tmp_path / "ok.pt", weights_only=False)
-    torch.save({**state, "format": "hcdqn-dqn-2"}, tmp_path / "old.pt")  # the flat-parameter format
-    with pytest.raises(ConfigError, match="format hcdqn-dqn-2 is from another hcdqn version; allowed: hcdqn-dqn-3"):
+    torch.save({**state, "format": "hcdqn-dqn-3"}, tmp_path / "old.pt")  # with global RNG states and removed options
+    with pytest.raises(ConfigError, match=r"format hcdqn-dqn-3 is from another hcdqn version; allowed: hcdqn-dqn-4 \(retrain\)"):
         DQNAgent.load(tmp_path / "old.pt")
 
 
@@ -182,17 +224,24 @@ def test_config_validation_and_schedules():
         DQNConfig.from_dict({"activation": "gelu"})
     with pytest.raises(ConfigError, match="unknown key 'dqn.lr'"):
         DQNConfig.from_dict({"lr": 1e-3})
-    cfg = DQNConfig(total_steps=1000, exploration_fraction=0.5)
-    assert epsilon_at(cfg, 0) == 1.0 and epsilon_at(cfg, 250) == pytest.approx(0.525)
-    assert epsilon_at(cfg, 900) == pytest.approx(0.05)
-    exp = DQNConfig(epsilon_schedule="exponential", epsilon_decay=0.01)
-    assert epsilon_at(exp, 100) == pytest.approx(0.05 + 0.95 * np.exp(-1))
-    sig = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(activation="sigmoid", optimizer="sgd"))
-    assert isinstance(sig.optimizer, torch.optim.SGD) and isinstance(sig.q[1], nn.Sigmoid)
+    for removed in ("prioritized_replay", "svo_q", "svo_range_deg", "target_update", "optimizer", "epsilon_schedule", "device"):
+        with pytest.raises(ConfigError, match=f"unknown key 'dqn.{removed}'"):
+            DQNConfig.from_dict({removed: 1})
+    recipe = DQNConfig()
+    assert (recipe.encoder, recipe.dueling, recipe.double_dqn, recipe.train_freq) == ("deep-sets", True, True, 2)
+    cfg = DQNConfig(total_steps=1000, exploration_fraction=0.5, **FLAT)
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg)
+    epsilons = []
+    for step in (0, 250, 900):
+        agent.step = step
+        epsilons.append(agent.epsilon)
+    assert epsilons == pytest.approx([1.0, 0.525, 0.05])
+    sig = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(activation="sigmoid", **FLAT))
+    assert isinstance(sig.optimizer, torch.optim.Adam) and sig.optimizer.defaults["fused"] and isinstance(sig.q[1], nn.Sigmoid)
 
 
 def test_checkpoint_networks_are_plain_torch_modules(tmp_path):
-    agent = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(hidden_sizes=(16, 8), activation="tanh"))
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, DQNConfig(hidden_sizes=(16, 8), activation="tanh", **FLAT))
     agent.save(tmp_path / "a.pt")
     state = torch.load(tmp_path / "a.pt", weights_only=False)
     plain = nn.Sequential(nn.Linear(6, 16), nn.Tanh(), nn.Linear(16, 8), nn.Tanh(), nn.Linear(8, 2))
@@ -202,35 +251,33 @@ def test_checkpoint_networks_are_plain_torch_modules(tmp_path):
     assert set(state["optimizer"]) == {"state", "param_groups"}  # torch.optim.Adam's own state_dict
 
 
-@pytest.mark.parametrize("optimizer, kernel", [("adam", "foreach"), ("adam", "for-loop"), ("adam", "fused"), ("sgd", "foreach")])
-def test_update_is_torch_optim_on_the_td_loss(optimizer, kernel):
-    """One update equals a hand-made step of torch.optim on the same batch and Huber TD loss."""
-    cfg = DQNConfig(hidden_sizes=(16,), optimizer=optimizer, adam_implementation=kernel, batch_size=32, double_dqn=True)
+def test_update_is_torch_optim_adam_on_the_huber_td_loss():
+    """One update equals a hand-made step of torch.optim.Adam on the same batch and Huber TD loss."""
+    cfg = DQNConfig(hidden_sizes=(16,), batch_size=32, double_dqn=True, **FLAT)
     agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg)
     rng = np.random.default_rng(0)
     n = 200
     obs, next_obs = rng.random((n, 6), dtype=np.float32), rng.random((n, 6), dtype=np.float32)
-    agent.buffer.add(obs, next_obs, rng.integers(0, 2, n), rng.normal(size=n), rng.random(n) < 0.2)
+    agent.buffer.add(obs, rng.integers(0, 2, n), rng.normal(size=n), next_obs, rng.random(n) < 0.2)
     reference = QNetwork(6, 2, (16,))
     reference.load_state_dict(agent.q.state_dict())
-    reference_opt = (torch.optim.Adam if optimizer == "adam" else torch.optim.SGD)(
-        reference.parameters(), **({"lr": cfg.learning_rate} if optimizer == "adam" else {"lr": cfg.learning_rate, "momentum": 0.9})
-    )
-    batch = peek(agent.buffer, lambda: agent.buffer.sample(32))
-    b_obs, b_actions, b_rewards, b_next, b_terminated, _ = batch
+    reference_opt = torch.optim.Adam(reference.parameters(), lr=cfg.learning_rate)
+    b_obs, b_actions, b_rewards, b_next, b_terminated, _ = peek(agent.buffer, agent.sample)
     with torch.no_grad():
-        target = td_targets(b_rewards, agent.target(b_next), b_terminated, cfg.gamma, reference(b_next))
+        best = reference(b_next).argmax(1, keepdim=True)
+        target = b_rewards + cfg.gamma * (1 - b_terminated) * agent.target(b_next).gather(1, best).squeeze(1)
     loss = F.smooth_l1_loss(reference(b_obs).gather(1, b_actions[:, None]).squeeze(1), target)
     loss.backward()
     nn.utils.clip_grad_norm_(reference.parameters(), cfg.max_grad_norm)
     reference_opt.step()
-    agent_loss, _ = agent.update()
+    agent_loss, _ = agent.update(agent.sample())
     assert float(agent_loss) == pytest.approx(loss.item(), rel=1e-6)
     for ours, theirs in zip(agent.q.parameters(), reference.parameters()):
         assert torch.allclose(ours, theirs, atol=1e-6)
     assert not torch.equal(agent.q[0].weight, agent.target[0].weight)  # the target net is not stepped
 
 
+@pytest.mark.slow
 def test_dueling_network_learns_the_chain_like_a_plain_one():
     """The same chain and budget: both reach the end greedily, and the dueling Q-values have the
     form V + A - mean(A)."""
@@ -250,12 +297,13 @@ def test_dueling_network_learns_the_chain_like_a_plain_one():
 def test_replay_buffer_ring_and_sampling():
     buf = ReplayBuffer(4, 2, seed=0)
     for i in range(6):
-        buf.add(np.full((1, 2), i), np.full((1, 2), i + 1), [i % 2], [float(i)], [0.0])
+        buf.add(np.full((1, 2), i), [i % 2], [float(i)], np.full((1, 2), i + 1), [0.0])
     assert buf.size == 4 and sorted(buf.rewards.tolist()) == [2.0, 3.0, 4.0, 5.0]
-    buf.add(np.full((3, 2), 9), np.full((3, 2), 10), [0, 1, 0], [9.0] * 3, [1.0] * 3)  # a vector env's step
+    buf.add(np.full((3, 2), 9), [0, 1, 0], [9.0] * 3, np.full((3, 2), 10), [1.0] * 3)  # a vector env's step
     assert buf.size == 4 and buf.pos == 1 and sorted(buf.rewards.tolist()) == [5.0, 9.0, 9.0, 9.0]
-    obs, actions, rewards, next_obs, terminated, horizon = buf.sample(32)
-    assert isinstance(obs, torch.Tensor) and obs.device == buf.device and obs.shape == (32, 2)
+    batch = buf.sample(32)
+    obs, next_obs = batch.obs, batch.next_obs
+    assert isinstance(batch, Batch) and isinstance(obs, torch.Tensor) and obs.device == buf.device and obs.shape == (32, 2)
     assert torch.all(next_obs[:, 0] == obs[:, 0] + 1)
     restored = ReplayBuffer(4, 2, seed=1)
     restored.load_state_dict(buf.state_dict())
@@ -342,8 +390,8 @@ def test_replay_buffer_device_path_stores_the_same_as_the_host_path():
     device._host = None
     rng = np.random.default_rng(1)
     for n in (1, 3, 5, 2):
-        batch = (rng.random((n, 3), dtype=np.float32), rng.random((n, 3), dtype=np.float32), rng.integers(0, 4, n),
-                 rng.normal(size=n), rng.random(n) < 0.5)  # fmt: skip
+        batch = (rng.random((n, 3), dtype=np.float32), rng.integers(0, 4, n), rng.normal(size=n),
+                 rng.random((n, 3), dtype=np.float32), rng.random(n) < 0.5)  # fmt: skip
         host.add(*batch)
         device.add(*batch)
     assert host.size == device.size == 8 and host.pos == device.pos == 3
@@ -352,8 +400,9 @@ def test_replay_buffer_device_path_stores_the_same_as_the_host_path():
 
 def test_auto_device_and_validation_once_per_interval():
     calls = []
-    cfg = DQNConfig(total_steps=1000, learning_starts=100, hidden_sizes=(8,), validation_interval=500, device="auto")
-    agent = train(make_vector_env([Chain]), cfg, validate=lambda a: calls.append(a.step) or 0.0)
+    cfg = DQNConfig(total_steps=1000, learning_starts=100, hidden_sizes=(8,), **FLAT)
+    agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg, device="auto")
+    agent = train(make_vector_env([Chain]), cfg, agent, validate=lambda a: calls.append(a.step) or 0.0, validation_interval=500)
     expected = "cuda" if torch.cuda.is_available() else "cpu"
     assert agent.device.type == agent.buffer.device.type == next(agent.q.parameters()).device.type == expected
     assert calls == [500, 1000]  # the final network is not validated a second time
@@ -362,67 +411,16 @@ def test_auto_device_and_validation_once_per_interval():
 def test_validation_keeps_the_best_score_compared_element_by_element(tmp_path):
     scores = iter([(1.0, -0.02, 3.0), (1.0, 0.0, 2.0), (0.0, 0.0, 9.0), (1.0, 0.0, 2.5)])
     seen = []
-    cfg = DQNConfig(total_steps=2000, learning_starts=100, hidden_sizes=(8,), validation_interval=500)
+    cfg = DQNConfig(total_steps=2000, learning_starts=100, hidden_sizes=(8,), **FLAT)
 
     def validate(agent):
         seen.append(agent.step)
         return next(scores)
 
-    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt", validate=validate)
+    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt", validate=validate, validation_interval=500)
     assert seen == [500, 1000, 1500, 2000] and agent.best_score == (1.0, 0.0, 2.5)
     assert best_checkpoint(tmp_path / "a.pt").name == "a_best.pt"
+    best, last = (torch.load(tmp_path / name, weights_only=False) for name in ("a_best.pt", "a.pt"))
+    assert best["step"] == 2000 and best["buffer"] is None and last["buffer"]["size"] == 2000  # the resumable one has the buffer
     assert DQNAgent.load(tmp_path / "a_best.pt").step == 2000
-    assert as_score(-math.inf) is None and as_score(3) == (3.0,) and as_score([1, 2]) == (1.0, 2.0)
-
-
-def test_prioritized_replay_draws_by_priority_and_weights_the_bias_away():
-    buf = PrioritizedReplayBuffer(8, 2, seed=0, alpha=1.0, eps=0.0)
-    buf.add(np.zeros((4, 2)), np.ones((4, 2)), [0, 1, 0, 1], [0.0, 1.0, 2.0, 3.0], [0.0] * 4)
-    assert buf.priorities[:4].tolist() == [1.0] * 4  # new transitions: the largest priority so far
-    buf.update_priorities(torch.arange(4), torch.tensor([1.0, -1.0, 2.0, 4.0]))  # |TD error|
-    assert buf.max_priority.item() == 4.0
-    buf.add(np.zeros((1, 2)), np.ones((1, 2)), [0], [4.0], [0.0])
-    assert buf.priorities[4].item() == 4.0
-    counts = torch.bincount(buf.sample_indices(60_000), minlength=5).double()
-    assert torch.allclose(counts / counts.sum(), torch.tensor([1, 1, 2, 4, 4], dtype=torch.float64) / 12.0, atol=0.01)
-    weights = buf.importance_weights(torch.tensor([0, 3]), beta=1.0)  # (N P(i)) ** -1, over the batch's largest
-    assert weights.tolist() == pytest.approx([1.0, 0.25])
-    restored = PrioritizedReplayBuffer(8, 2, seed=5)
-    restored.load_state_dict(buf.state_dict())
-    assert torch.equal(restored.priorities, buf.priorities) and restored.max_priority.item() == 4.0
-    assert all(torch.equal(a, b) for a, b in zip(restored.sample(8), buf.sample(8)))
-
-
-def test_prioritized_dqn_update_is_the_importance_weighted_td_loss_and_learns_the_chain():
-    agent = train_on_the_chain(prioritized_replay=True)
-    cfg = agent.cfg
-    assert greedy_moves_to_the_end(agent) == 5
-    buf = agent.buffer
-    assert isinstance(buf, PrioritizedReplayBuffer) and len(set(buf.priorities[: buf.size].tolist())) > 10
-    idx = peek(buf, lambda: buf.sample_indices(cfg.batch_size))
-    obs_b, actions, rewards, next_obs, terminated_b, _ = buf.gather(idx)
-    weights = buf.importance_weights(idx, agent.priority_beta)
-    with torch.no_grad():
-        best = agent.q(next_obs).argmax(1, keepdim=True)
-        target = rewards + 0.9 * (1 - terminated_b) * agent.target(next_obs).gather(1, best).squeeze(1)
-        q_taken = agent.q(obs_b).gather(1, actions[:, None]).squeeze(1)
-        expected = (weights * F.smooth_l1_loss(q_taken, target, reduction="none")).mean()
-    loss, _ = agent.update()
-    assert float(loss) == pytest.approx(expected.item(), rel=1e-5)
-    # the new priorities are (|TD| + eps) ** alpha; compared as TD errors, where float32 rounding of
-    # Q-values near 1 (about 1e-7) is a large share of the tiny errors of a learned chain
-    td = buf.priorities[idx] ** (1 / cfg.priority_alpha) - cfg.priority_eps
-    assert torch.allclose(td, (target - q_taken).abs(), rtol=1e-3, atol=1e-6)
-
-
-def test_a_checkpoint_from_before_n_step_returns_still_loads(tmp_path):
-    """hcdqn-dqn-3 checkpoints written before n-step returns: no buffer horizon, a float best score."""
-    cfg = DQNConfig(total_steps=300, learning_starts=100, hidden_sizes=(8,), save_buffer=True)
-    train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt")
-    state = torch.load(tmp_path / "a.pt", weights_only=False)
-    del state["buffer"]["horizon"], state["config"]["n_steps"]
-    state["best_score"] = -math.inf
-    torch.save(state, tmp_path / "old.pt")
-    loaded = DQNAgent.load(tmp_path / "old.pt")
-    assert loaded.best_score is None and loaded.cfg.n_steps == 1
-    assert loaded.buffer.size == 300 and torch.all(loaded.buffer.horizon[:300] == 1.0)
+    assert as_score(None) is None and as_score(3) == (3.0,) and as_score([1, 2]) == (1.0, 2.0)

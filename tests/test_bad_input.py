@@ -1,6 +1,7 @@
 """Every bad input of ``tests/bad_inputs.py`` gets a one-line error naming the key and what is
 allowed: from the CLI a non-zero exit with no traceback, from the API a ConfigError."""
 
+import importlib.util
 from pathlib import Path
 
 import gymnasium as gym
@@ -10,7 +11,7 @@ import hcdqn  # noqa: F401
 from hcdqn.cli import main
 from hcdqn.errors import ConfigError
 from helpers import one_line_cli_error
-from tests.bad_inputs import CASES, damage_cell, fill, write_files
+from bad_inputs import CASES, damage_cell, fill, needs_extra, write_files
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +23,15 @@ def trained(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.mark.parametrize("cid,kind,payload,expected", CASES, ids=[c[0] for c in CASES])
+def row(case):
+    """A case of the table, skipped where it needs an optional extra that is not installed."""
+    module, extra = needs_extra(case) or (None, None)
+    missing = module is not None and importlib.util.find_spec(module) is None
+    skip = pytest.mark.skipif(missing, reason=f"the {extra} extra is not installed: pip install 'hcdqn[{extra}]'")
+    return pytest.param(*case, id=case[0], marks=skip)
+
+
+@pytest.mark.parametrize("cid,kind,payload,expected", [row(case) for case in CASES])
 def test_bad_input_gets_a_one_line_answer(cid, kind, payload, expected, tmp_path, trained, capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -56,6 +65,6 @@ def test_the_table_covers_every_kind_of_input():
     kinds = {kind for _, kind, _, _ in CASES}
     assert kinds == {"cli", "cell", "make", "reset"}
     args = [" ".join(payload[0]) for _, kind, payload, _ in CASES if kind == "cli"]
-    for what in ("--scenario", "spec.toml", "evaluate", "--resume", "plot", "--ray-address"):
+    for what in ("--scene", "spec.toml", "evaluate", "--resume", "plot", "--ray-address"):
         assert any(what in a for a in args), what
     assert len(CASES) >= 120

@@ -10,7 +10,7 @@ from hcdqn.metrics import METRIC_NAMES
 from hcdqn.results import summary_columns
 from helpers import cell_dir, run_name
 
-EPISODE_COLUMNS = ["run_id", "eval_id", "env_id", "backend", "agent", "svo_deg", "seed", "scenario", "scene_id", "episode",
+EPISODE_COLUMNS = ["run_id", "eval_id", "env_id", "backend", "agent", "svo_deg", "seed", "scene", "scene_id", "episode",
                    *METRIC_NAMES]  # fmt: skip
 
 
@@ -83,6 +83,17 @@ def test_cli_flag_errors_are_one_line(tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
+def test_train_help_shows_the_defaults_and_only_the_options_train_reads(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--help"])
+    assert exit_info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # unwrapped
+    assert "--steps STEPS training env steps per learning cell (default: 20000)" in text
+    assert "(default: prosocial)" in text and "--env ENV env id:" in text  # train's own default and wording, not compare's
+    for other in ("--video", "--by-scene", "--title"):  # options of evaluate and report
+        assert other not in text
+
+
 def test_shipped_experiment_specs_are_valid():
     from pathlib import Path
 
@@ -142,11 +153,11 @@ def test_per_env_hyperparameters_apply_to_that_envs_cells_under_a_variants(tmp_p
 
 
 def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_return():
-    from hcdqn.experiment import ExperimentSpec, validation_score
+    from hcdqn.experiment import ExperimentSpec
 
     def score(spec, successes, collisions, mean_return):
         episodes = [{"success": s, "collision": c} for s, c in zip(successes, collisions)]
-        return validation_score(spec, episodes, [mean_return] * len(episodes))
+        return spec.score(episodes, [mean_return] * len(episodes))
 
     safety = ExperimentSpec(validation_score="safety", validation_min_success=0.75)
     reckless = score(safety, [1, 1, 1, 0], [0, 0, 0, 1], 5.0)  # 75% success, a collision, the best return
@@ -156,3 +167,19 @@ def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_retu
     assert score(ExperimentSpec(), [1, 1, 1, 0], [0, 0, 0, 1], 5.0) == (5.0,)  # the default: the mean return
     with pytest.raises(Exception, match="validation_score = 'bar' is invalid; allowed: one of 'return', 'safety'"):
         ExperimentSpec(validation_score="bar")
+
+
+def test_the_old_scenario_spellings_still_work_with_one_warning_each(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("hcdqn.errors._WARNED", set())  # each warns once per process
+    spec = tmp_path / "old.toml"
+    spec.write_text('agents = ["yield"]\nsvo = [45]\neval_episodes = 1\ntrain_scenario = "crowd"\neval_scenarios = ["crowd", "default"]\n')
+    assert main(["run", str(spec), "--out", str(tmp_path / "spec"), "--no-progress", "--no-plots"]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "deprecated" in line]
+    assert warnings == ["hcdqn: warning: 'train_scenario' in old.toml is deprecated; use 'train_scene'",
+                        "hcdqn: warning: 'eval_scenarios' in old.toml is deprecated; use 'eval_scenes'"]  # fmt: skip
+    assert main(["compare", "--agents", "yield", "--svo", "45", "--episodes", "1", "--scenario", "crowd", "--out", str(tmp_path / "flag"),
+                 "--no-progress", "--no-plots"]) == 0  # fmt: skip
+    assert "hcdqn: warning: --scenario is deprecated; use --scene" in capsys.readouterr().err
+    new = pd.read_csv(tmp_path / "spec" / "episodes.csv", dtype={"scene": str})
+    assert sorted(new["scene"]) == ["crowd", "default"]
+    assert set(pd.read_csv(tmp_path / "flag" / "episodes.csv", dtype={"scene": str})["scene"]) == {"crowd"}

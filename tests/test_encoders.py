@@ -8,7 +8,7 @@ import torch
 
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_q_network, make_vector_env, train
-from hcdqn.agents.dqn_svo import SvoDQNAgent
+from hcdqn.agents.dqn_svo import SvoDQNAgent, SvoDQNConfig
 from hcdqn.agents.pedestrian_encoders import EGO, SLOT
 from hcdqn.errors import ConfigError
 from hcdqn.interface import ObservationLayout
@@ -53,7 +53,8 @@ def test_a_set_encoder_needs_hcdqns_layout():
 @pytest.mark.parametrize("agent_class", [DQNAgent, SvoDQNAgent])
 def test_set_encoders_train_through_train_and_reload(agent_class, tmp_path):
     envs = make_vector_env([lambda: gym.make("crosswalk-v0", config={"observation": {"pedestrians": K}})])
-    cfg = DQNConfig(total_steps=300, learning_starts=100, encoder="ego-attention", dueling=True, hidden_sizes=(16,), seed=0)
+    config_class = SvoDQNConfig if agent_class is SvoDQNAgent else DQNConfig
+    cfg = config_class(total_steps=300, learning_starts=100, encoder="ego-attention", hidden_sizes=(16,), seed=0)
     try:
         agent = train(envs, cfg, agent=agent_class(envs.single_observation_space, envs.single_action_space, cfg),
                       checkpoint_path=tmp_path / "agent.pt")  # fmt: skip

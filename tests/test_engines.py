@@ -8,6 +8,7 @@ from hcdqn.experiment import ExperimentSpec
 from helpers import run_name
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install 'hcdqn[ray]'")
+pytestmark = pytest.mark.slow  # Ray sweeps
 
 
 @pytest.fixture(scope="module")

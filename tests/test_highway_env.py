@@ -39,7 +39,7 @@ def test_gym_make_with_module_prefix_needs_no_prior_import():
 def test_config_dict_and_scenario_file():
     env = gym.make("crosswalk-v0", config={"observation": {"pedestrians": 2}, "action": {"accelerations_mps2": "paper"}})
     assert env.observation_space.shape == (4 + 9 * 2,) and env.action_space.n == 2
-    env = gym.make("crosswalk-v0", scenario="crosswalk", config={"svo": {"angle_deg": "egoistic"}})
+    env = gym.make("crosswalk-v0", scene="crosswalk", config={"svo": {"angle_deg": "egoistic"}})
     assert env.unwrapped.config["svo"]["angle_deg"] == 0.0
     assert env.unwrapped.config["crosswalk"]["position_m"] == 120.0
 
@@ -134,6 +134,7 @@ def test_jaywalkers_and_oncoming_traffic_run():
     assert all(abs(line - 120.0) >= 8.0 for line in lines)
 
 
+@pytest.mark.slow
 def test_oncoming_drivers_yield_and_collision_means_the_ego():
     """Before the fix the yield rule "collided" in 11% of these episodes: oncoming IDM cars
     (some routed back into the ego's lane at the road's end) ran pedestrians over."""
@@ -186,7 +187,7 @@ def test_invalid_action_gets_a_one_line_error():
 
 
 def test_record_video(tmp_path):
-    pytest.importorskip("moviepy", reason="the video extra (moviepy) is not installed")
+    pytest.importorskip("moviepy", reason="the video extra (moviepy) is not installed: pip install 'hcdqn[video]'")
     from gymnasium.wrappers import RecordVideo
 
     env = RecordVideo(gym.make("crosswalk-v0", render_mode="rgb_array"), str(tmp_path), episode_trigger=lambda e: True)
@@ -198,7 +199,7 @@ def test_record_video(tmp_path):
 
 
 def test_video_helper_needs_rgb_array(tmp_path):
-    pytest.importorskip("moviepy", reason="the video extra (moviepy) is not installed")
+    pytest.importorskip("moviepy", reason="the video extra (moviepy) is not installed: pip install 'hcdqn[video]'")
     from hcdqn.errors import ConfigError
     from hcdqn.video import record_video
 

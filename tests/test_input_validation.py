@@ -194,7 +194,7 @@ def test_sumo_refuses_a_scripted_ego_speed_it_cannot_insert():
 def test_cli_refuses_a_start_behind_a_drawn_crosswalk(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text("[crosswalk]\nposition_m = { uniform = [30, 150] }\n[ego]\nstart_m = { uniform = [10, 100] }\n")
-    args = ["compare", "--agents", "yield", "--episodes", "1", "--scenario", str(scene), "--out", str(tmp_path / "o"), "--no-progress"]
+    args = ["compare", "--agents", "yield", "--episodes", "1", "--scene", str(scene), "--out", str(tmp_path / "o"), "--no-progress"]
     err = one_line_cli_error(args, capsys)
     assert "ego.start_m = {'uniform': [10.0, 100.0]} is invalid with crosswalk.position_m" in err
     assert not (tmp_path / "o" / "episodes.csv").exists()
@@ -237,15 +237,15 @@ def test_the_smallest_allowed_scale_is_accepted(cid, config, expected):
 
 def test_the_default_and_shipped_scales_stay_valid():
     for scene in ("crosswalk", "runners", "far_crosswalk", "near_crosswalk", "train_mix", "jaywalkers", "crowd"):
-        CrosswalkEnv.resolved_config(scenario=scene)
-        SumoCrosswalkEnv.resolved_config(scenario=scene)
-    SumoIntersectionEnv.resolved_config(scenario="train_mix_intersection")
+        CrosswalkEnv.resolved_config(scene=scene)
+        SumoCrosswalkEnv.resolved_config(scene=scene)
+    SumoIntersectionEnv.resolved_config(scene="train_mix_intersection")
 
 
 def test_cli_refuses_a_saturating_speed_scale(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text("[observation]\nspeed_scale_mps = 5\n")
-    args = ["compare", "--agents", "yield", "--episodes", "1", "--scenario", str(scene), "--out", str(tmp_path / "o"), "--no-progress"]
+    args = ["compare", "--agents", "yield", "--episodes", "1", "--scene", str(scene), "--out", str(tmp_path / "o"), "--no-progress"]
     assert "observation.speed_scale_mps = 5 is invalid; allowed: a number >= 13.889" in one_line_cli_error(args, capsys)
 
 
@@ -466,6 +466,7 @@ def test_plot_names_a_damaged_file_and_writes_nothing(cid, damage, expected, res
     assert str(folder) in err and _files(folder) == before and not list(tmp_path.glob("*.png"))
 
 
+@pytest.mark.slow
 def test_plot_of_an_intact_folder_draws_every_figure(results, tmp_path):
     from hcdqn.plots import plot_results
 

@@ -6,22 +6,25 @@ from hcdqn.metrics import METRIC_NAMES, EpisodeMetrics, clearance
 from helpers import ped, snapshot
 
 
-def run(frames, success=True, rewards=None):
-    m = EpisodeMetrics(half_corridor_m=1.4)
+def run(frames, success=True, rewards=None, svo_deg=0.0):
+    """`rewards` are (r_ego, r_ped) per frame."""
+    m = EpisodeMetrics(half_corridor_m=1.4, svo_deg=svo_deg)
     for i, snap in enumerate(frames):
-        m.update(snap, (rewards or [0.0] * len(frames))[i], 0.1 * i)
+        m.update(snap, 0.1 * i, *(rewards or [(0.0, 0.0)] * len(frames))[i])
     return m.result(success)
 
 
 def test_constant_speed_no_pedestrians():
     frames = [snapshot([], s=100.0 + 2.0 * i, speed=10.0, time_s=0.2 * i) for i in range(16)]
-    out = run(frames, rewards=[1.0] * 16)
+    out = run(frames, rewards=[(1.0, -0.5)] * 16)
     assert list(out) == METRIC_NAMES
     assert out["collision"] == 0 and out["success"] == 1
     assert out["episode_length_s"] == pytest.approx(3.0)
     assert out["mean_speed"] == pytest.approx(10.0)
     assert out["max_decel"] == 0.0 and out["mean_abs_jerk"] == 0.0
-    assert out["return"] == pytest.approx(16.0)
+    assert out["return"] == pytest.approx(16.0) and out["return_ped"] == pytest.approx(-8.0)
+    at_45 = run(frames, rewards=[(1.0, -0.5)] * 16, svo_deg=45.0)
+    assert at_45["return"] == pytest.approx((16.0 - 8.0) * math.sqrt(0.5))  # cos 45 * 16 + sin 45 * -8
     # the rear (s - 4.5) clears the far edge 122 once s >= 126.5: s = 128 at t = 2.8 s
     assert out["ego_travel_time_s"] == pytest.approx(2.8)
     assert math.isnan(out["min_ttc_s"]) and math.isnan(out["pet_s"]) and math.isnan(out["min_distance_m"])

@@ -39,6 +39,7 @@ def _trained_run(tmp_path) -> Path:
     return cell_dir(out, "crosswalk-v0__dqn__svo45__seed0")
 
 
+@pytest.mark.slow
 def test_corrupt_and_mismatched_checkpoints(tmp_path, capsys):
     run = _trained_run(tmp_path)
     capsys.readouterr()
@@ -123,12 +124,13 @@ def _spec(tmp_path, steps=3000, env="crosswalk-v0") -> Path:
     spec = tmp_path / "spec.toml"
     spec.write_text(
         f'envs = ["{env}"]\nagents = ["dqn"]\nsvo = [45]\nseeds = [0]\ntrain_steps = {steps}\neval_episodes = 2\n'
-        "[dqn]\ncheckpoint_interval = 500\nlearning_starts = 200\nhidden_sizes = [32]\n"
+        "checkpoint_interval = 500\n[dqn]\nlearning_starts = 200\nhidden_sizes = [32]\n"
     )
     return spec
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.slow
 def test_killed_training_resumes_from_its_checkpoint(tmp_path, sig):
     spec, out = _spec(tmp_path), tmp_path / "out"
     cmd = [sys.executable, "-m", "hcdqn.cli", "run", str(spec), "--out", str(out), "--no-plots"]
@@ -173,12 +175,13 @@ def _progress_reaches(proc: subprocess.Popen, run_id: str, step: int, total: int
     return False
 
 
+@pytest.mark.slow
 def test_a_dying_worker_is_reported_and_the_sweep_goes_on(tmp_path, monkeypatch):
     from hcdqn.engines import run_experiment
     from hcdqn.experiment import ExperimentSpec
 
     spec = ExperimentSpec(envs=["crosswalk-v0"], agents=["yield", "constant"], svo=[45.0], eval_episodes=2,
-                          scenario={"duration_s": 5.0}).validate()  # fmt: skip
+                          scene={"duration_s": 5.0}).validate()  # fmt: skip
     monkeypatch.setenv("HCDQN_FAULT_KILL_AGENT", "constant")  # the worker of that cell kills itself
     run_experiment(spec, tmp_path, workers=2, retries=1, show_progress=False)
     failed = pd.read_csv(tmp_path / "failed.csv")
@@ -200,13 +203,14 @@ def _count_workers(monkeypatch) -> list:
     return started
 
 
+@pytest.mark.slow
 def test_warm_workers_run_cell_after_cell_and_a_dead_one_is_replaced(tmp_path, monkeypatch):
     """Two SUMO cells in turn in one process: each closes its simulation for the next."""
     from hcdqn.engines import run_experiment
     from hcdqn.experiment import ExperimentSpec
 
     spec = ExperimentSpec(envs=["sumo-crosswalk-v0", "crosswalk-v0"], agents=["yield", "constant", "ttc"], svo=[0.0, 45.0],
-                          eval_episodes=2, scenario={"duration_s": 5.0}).validate()  # fmt: skip
+                          eval_episodes=2, scene={"duration_s": 5.0}).validate()  # fmt: skip
     started = _count_workers(monkeypatch)
     run_experiment(spec, tmp_path / "warm", workers=2, show_progress=False)
     assert len(started) == 2 and not (tmp_path / "warm" / "failed.csv").exists()
@@ -222,6 +226,7 @@ def test_warm_workers_run_cell_after_cell_and_a_dead_one_is_replaced(tmp_path, m
     assert len(pd.read_csv(tmp_path / "killed" / "failed.csv")) == 2
 
 
+@pytest.mark.slow
 def test_resume_runs_only_the_cells_not_committed_and_loses_or_repeats_no_row(tmp_path, monkeypatch):
     from hcdqn.engines import run_experiment
     from hcdqn.experiment import ExperimentSpec
@@ -241,6 +246,7 @@ def test_resume_runs_only_the_cells_not_committed_and_loses_or_repeats_no_row(tm
 
 # -- determinism -------------------------------------------------------------------
 @pytest.mark.parametrize("env_id", ["crosswalk-v0", "sumo-crosswalk-v0"])
+@pytest.mark.slow
 def test_same_seed_and_config_give_byte_identical_episodes(env_id, tmp_path):
     args = ["compare", "--env", env_id, "--agents", "dqn,yield", "--svo", "45", "--steps", "400", "--episodes", "3",
             "--no-progress", "--no-plots"]  # fmt: skip
@@ -255,7 +261,7 @@ def _yield_spec(agents=("yield",)):
     from hcdqn.experiment import ExperimentSpec
 
     return ExperimentSpec(envs=["crosswalk-v0"], agents=list(agents), svo=[45.0], eval_episodes=2,
-                          scenario={"duration_s": 5.0}).validate()  # fmt: skip
+                          scene={"duration_s": 5.0}).validate()  # fmt: skip
 
 
 def test_negative_angles_are_ordinary_input(tmp_path):
@@ -290,6 +296,7 @@ def test_a_second_run_on_a_folder_in_use_is_refused_and_deletes_nothing(tmp_path
         lock.release()
 
 
+@pytest.mark.slow
 def test_failed_cells_give_a_non_zero_exit_naming_failed_csv(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("HCDQN_FAULT_KILL_AGENT", "constant")
     args = ["compare", "--agents", "yield,constant", "--svo", "45", "--episodes", "1", "--workers", "2", "--retries", "0",
@@ -311,15 +318,17 @@ def test_a_write_error_gets_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
     assert err.count("\n") == 1 and "No space left on device" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_failing_training_run_closes_every_env(tmp_path, monkeypatch):
     """A dead SUMO training subprocess made envs.close() raise before the validation env was
     closed, and every later SUMO cell of the sweep failed with 'already running'."""
     import hcdqn.experiment as experiment
+    from hcdqn.experiment import kinds
 
     def dead_worker(*args, **kwargs):
         raise EOFError("the training subprocess died")
 
-    real = experiment.make_vector_env
+    real = kinds.make_vector_env
 
     def vector_env_whose_close_fails(*args, **kwargs):
         envs = real(*args, **kwargs)
@@ -332,8 +341,8 @@ def test_a_failing_training_run_closes_every_env(tmp_path, monkeypatch):
         envs.close = failing_close
         return envs
 
-    monkeypatch.setattr(experiment, "train", dead_worker)
-    monkeypatch.setattr(experiment, "make_vector_env", vector_env_whose_close_fails)
+    monkeypatch.setattr(kinds, "train", dead_worker)
+    monkeypatch.setattr(kinds, "make_vector_env", vector_env_whose_close_fails)
     spec = experiment.ExperimentSpec(envs=["sumo-crosswalk-v0"], agents=["dqn"], svo=[45.0], train_steps=50, eval_episodes=1).validate()
     with pytest.raises((EOFError, BrokenPipeError)):
         experiment.run_cell(spec.expand()[0], spec, tmp_path)
@@ -395,6 +404,7 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="parent-death signal is Linux's")
+@pytest.mark.slow
 def test_workers_exit_when_their_parent_is_killed(tmp_path):
     cmd = [sys.executable, "-m", "hcdqn.cli", "compare", "--agents", "dqn", "--svo", "0,45", "--steps", "100000",
            "--episodes", "1", "--workers", "2", "--out", str(tmp_path), "--no-progress", "--no-plots"]  # fmt: skip
@@ -419,6 +429,7 @@ def _state(pid: int) -> str:
         return "Z"
 
 
+@pytest.mark.slow
 def test_a_full_disk_gets_one_line_and_exit_1(tmp_path):
     import resource
 

@@ -24,7 +24,7 @@ def compare(out, *flags) -> int:
 
 
 def episodes(folder) -> pd.DataFrame:
-    return pd.read_csv(folder / "episodes.csv", dtype={"scenario": str}, keep_default_na=False, na_values={"return": [""]})
+    return pd.read_csv(folder / "episodes.csv", dtype={"scene": str}, keep_default_na=False, na_values={"return": [""]})
 
 
 # -- identity by content -----------------------------------------------------------
@@ -34,6 +34,7 @@ def test_content_keys_spell_every_number_one_way():
 
 
 @pytest.mark.parametrize("workers", ["1", "2"])
+@pytest.mark.slow
 def test_angles_that_print_alike_are_two_cells_in_two_folders(tmp_path, workers):
     assert compare(tmp_path, "--agents", "dqn", "--svo", "45,45.0000001", "--steps", "200", "--workers", workers) == 0
     folders = sorted(p.name for p in (tmp_path / "cells").iterdir())
@@ -69,33 +70,33 @@ def test_two_scenes_of_one_name_or_one_scene_of_two_names_are_refused_in_a_spec(
     (tmp_path / "my").mkdir()
     (tmp_path / "my" / "crowd.toml").write_text("[pedestrians]\ncount = [3, 3]\n")
     with pytest.raises(ConfigError, match="have the same name"):
-        ExperimentSpec(agents=["yield"], eval_scenarios=["crowd", str(tmp_path / "my" / "crowd.toml")])
+        ExperimentSpec(agents=["yield"], eval_scenes=["crowd", str(tmp_path / "my" / "crowd.toml")])
     shutil.copy(hcdqn.scenario.SCENARIO_DIR / "crowd.toml", tmp_path / "crowd_copy.toml")
     with pytest.raises(ConfigError, match="are the same scene"):
-        ExperimentSpec(agents=["yield"], eval_scenarios=["crowd", str(tmp_path / "crowd_copy.toml")])
+        ExperimentSpec(agents=["yield"], eval_scenes=["crowd", str(tmp_path / "crowd_copy.toml")])
 
 
 @pytest.mark.parametrize("name", ["NA", "1", "2.5", "null"])
 def test_a_scene_name_is_text_in_every_csv_and_table(tmp_path, name):
     (tmp_path / f"{name}.toml").write_text("[pedestrians]\ncount = [1, 1]\n")
-    assert compare(tmp_path / "out", "--agents", "yield", "--svo", "45", "--scenario", str(tmp_path / f"{name}.toml")) == 0
-    assert set(read_episodes(tmp_path / "out")["scenario"]) == {name}
-    assert set(episodes(tmp_path / "out")["scenario"]) == {name}
+    assert compare(tmp_path / "out", "--agents", "yield", "--svo", "45", "--scene", str(tmp_path / f"{name}.toml")) == 0
+    assert set(read_episodes(tmp_path / "out")["scene"]) == {name}
+    assert set(episodes(tmp_path / "out")["scene"]) == {name}
     assert f"| crosswalk-v0 | {name} | yield |" in report([tmp_path / "out"])
 
 
 def test_rows_are_labelled_with_the_scene_that_ran(tmp_path):
     out = tmp_path / "crowd"
-    assert compare(out, "--agents", "yield", "--svo", "45", "--scenario", "crowd", "--eval-scenarios", "default,crowd") == 0
+    assert compare(out, "--agents", "yield", "--svo", "45", "--scene", "crowd", "--eval-scenes", "default,crowd") == 0
     rows = episodes(out)
-    default, crowd = (rows[rows.scenario == s].reset_index(drop=True) for s in ("default", "crowd"))
+    default, crowd = (rows[rows.scene == s].reset_index(drop=True) for s in ("default", "crowd"))
     assert len(default) == len(crowd) == 2 and not default["return"].equals(crowd["return"])
-    assert rows.groupby("scenario")["scene_id"].nunique().to_dict() == {"crowd": 1, "default": 1}
-    assert compare(tmp_path / "trained", "--agents", "yield", "--svo", "45", "--scenario", "crowd") == 0
+    assert rows.groupby("scene")["scene_id"].nunique().to_dict() == {"crowd": 1, "default": 1}
+    assert compare(tmp_path / "trained", "--agents", "yield", "--svo", "45", "--scene", "crowd") == 0
     cell = cell_dir(tmp_path / "trained", "crosswalk-v0__yield__seed0")
     assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "2", "--out", str(tmp_path / "ev")]) == 0
     evaluated = episodes(tmp_path / "ev")
-    assert set(evaluated["scenario"]) == {"crowd"}
+    assert set(evaluated["scene"]) == {"crowd"}
     assert list(evaluated["return"]) == list(crowd["return"]) and set(evaluated["scene_id"]) == set(crowd["scene_id"])
 
 
@@ -103,18 +104,18 @@ def test_evaluate_applies_the_scenes_keys_for_every_agent_kind(tmp_path):
     scene = tmp_path / "scaled.toml"
     scene.write_text("[observation]\ndistance_scale_m = 400.0\n")
     assert compare(tmp_path / "run", "--agents", "yield,qlearning", "--svo", "45", "--steps", "300") == 0
-    assert compare(tmp_path / "direct", "--agents", "yield", "--svo", "45", "--scenario", str(scene)) == 0
+    assert compare(tmp_path / "direct", "--agents", "yield", "--svo", "45", "--scene", str(scene)) == 0
     direct = episodes(tmp_path / "direct")
     for agent in ("yield", "qlearning"):
         cell = cell_dir(tmp_path / "run", f"crosswalk-v0__{agent}__" + ("seed0" if agent == "yield" else "svo45__seed0"))
-        assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "2", "--scenario", str(scene),
+        assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "2", "--scene", str(scene),
                      "--out", str(tmp_path / "ev")]) == 0  # fmt: skip
     evaluated = episodes(tmp_path / "ev")
     assert list(evaluated[evaluated.agent == "yield"]["return"]) == list(direct["return"])
-    assert set(evaluated["scenario"]) == {"scaled"} and len(evaluated) == 4
+    assert set(evaluated["scene"]) == {"scaled"} and len(evaluated) == 4
     (tmp_path / "ten.toml").write_text("[observation]\npedestrians = 10\n")  # another observation size
     for cell in (tmp_path / "run" / "cells").iterdir():
-        assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "1", "--scenario", str(tmp_path / "ten.toml"),
+        assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "1", "--scene", str(tmp_path / "ten.toml"),
                      "--out", str(tmp_path / "ev")]) == 0  # fmt: skip
     assert len(episodes(tmp_path / "ev")) == 6
 
@@ -129,7 +130,7 @@ def test_an_interrupted_evaluation_into_the_runs_own_folder_keeps_every_row(tmp_
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("hcdqn.experiment._evaluate_lockstep", interrupted)
+    monkeypatch.setattr("hcdqn.experiment.evaluation.run_lockstep", interrupted)
     assert main(again) == 130
     assert main([*again, "--video", str(tmp_path / "episodes.csv")]) != 0  # a bad --video path
     assert {n: (tmp_path / n).read_bytes() for n in before} == before
@@ -141,8 +142,8 @@ def test_an_interrupted_evaluation_into_the_runs_own_folder_keeps_every_row(tmp_
 
 def test_cells_of_two_runs_evaluated_into_one_folder_never_replace_or_double_each_other(tmp_path, capsys):
     for run, scene in (("a", "default"), ("b", "crowd"), ("c", "default")):  # c: a's content again
-        assert compare(tmp_path / run, "--agents", "yield", "--svo", "45", "--scenario", scene) == 0
-    evaluate = ["--env", "crosswalk-v0", "--episodes", "2", "--scenario", "default", "--out", str(tmp_path / "ev")]
+        assert compare(tmp_path / run, "--agents", "yield", "--svo", "45", "--scene", scene) == 0
+    evaluate = ["--env", "crosswalk-v0", "--episodes", "2", "--scene", "default", "--out", str(tmp_path / "ev")]
     for run in ("a", "b"):
         assert main(["evaluate", str(cell_dir(tmp_path / run, "crosswalk-v0__yield__seed0")), *evaluate]) == 0
     rows = episodes(tmp_path / "ev")
@@ -189,7 +190,7 @@ def test_the_store_refuses_a_second_name_for_one_scene(tmp_path):
     cell = cell_dir(tmp_path / "run", "crosswalk-v0__yield__seed0")
     (tmp_path / "plain.toml").write_text('name = "plain"\n')  # the default scene under another name
     out = ["--env", "crosswalk-v0", "--episodes", "2", "--out", str(tmp_path / "run")]
-    assert main(["evaluate", str(cell), *out, "--scenario", str(tmp_path / "plain.toml")]) == 2
+    assert main(["evaluate", str(cell), *out, "--scene", str(tmp_path / "plain.toml")]) == 2
     assert len(episodes(tmp_path / "run")) == 2
 
 
@@ -206,6 +207,7 @@ def test_a_transaction_that_fails_leaves_the_last_commit(tmp_path):
         store.close()
 
 
+@pytest.mark.slow
 def test_evaluate_reproduces_the_runs_own_evaluation_for_every_agent_kind(tmp_path):
     assert compare(tmp_path / "run", "--agents", "dqn,qlearning,yield", "--svo", "45", "--steps", "300") == 0
     for cell in (tmp_path / "run" / "cells").iterdir():
@@ -214,6 +216,7 @@ def test_evaluate_reproduces_the_runs_own_evaluation_for_every_agent_kind(tmp_pa
     pd.testing.assert_frame_equal(run, again)  # a Q-table's ties, too, are broken the same way each time
 
 
+@pytest.mark.slow
 def test_a_rule_runs_once_whatever_the_seeds(tmp_path):
     assert compare(tmp_path, "--agents", "yield,dqn", "--svo", "45", "--seeds", "0,1", "--steps", "200") == 0
     summary = pd.read_csv(tmp_path / "summary.csv").set_index("agent")["n"].to_dict()
@@ -230,7 +233,7 @@ def test_angles_that_differ_past_ten_decimals_stay_apart(tmp_path):
 def test_an_edited_scene_file_is_another_experiment(tmp_path, capsys):
     scene = tmp_path / "mine.toml"
     scene.write_text("[pedestrians]\ncount = [2, 2]\n")
-    args = ["--agents", "yield", "--svo", "45", "--eval-scenarios", str(scene)]
+    args = ["--agents", "yield", "--svo", "45", "--eval-scenes", str(scene)]
     assert compare(tmp_path / "out", *args) == 0
     kept = (tmp_path / "out" / "episodes.csv").read_bytes()
     scene.write_text("[pedestrians]\ncount = [8, 8]\n")
@@ -282,18 +285,18 @@ def test_plots_read_scene_names_as_text(tmp_path):
     for name in ("NA", "007"):
         (tmp_path / f"{name}.toml").write_text("[pedestrians]\ncount = [1, 1]\n" if name == "NA" else "[pedestrians]\ncount = [2, 2]\n")
     scenes = f"{tmp_path / 'NA.toml'},{tmp_path / '007.toml'}"
-    assert compare(tmp_path / "out", "--agents", "yield", "--svo", "45", "--eval-scenarios", scenes) == 0
+    assert compare(tmp_path / "out", "--agents", "yield", "--svo", "45", "--eval-scenes", scenes) == 0
     assert main(["plot", str(tmp_path / "out")]) == 0
     from hcdqn.plots import _read, SUMMARY_NUMBERS, SUMMARY_TEXT
 
     summary = _read(tmp_path / "out" / "summary.csv", SUMMARY_TEXT, numbers=SUMMARY_NUMBERS)
-    assert sorted(summary["scenario"]) == ["007", "NA"] and (tmp_path / "out" / "plots" / "scenes.png").is_file()
+    assert sorted(summary["scene"]) == ["007", "NA"] and (tmp_path / "out" / "plots" / "scenes.png").is_file()
 
 
 def test_report_by_scene_keeps_every_folders_rows_apart(tmp_path, capsys):
     assert compare(tmp_path / "X", "--agents", "yield", "--svo", "45") == 0
-    assert compare(tmp_path / "Y", "--agents", "yield", "--svo", "45", "--episodes", "3", "--scenario", "crowd",
-                   "--eval-scenarios", "default,crowd") == 0  # fmt: skip
+    assert compare(tmp_path / "Y", "--agents", "yield", "--svo", "45", "--episodes", "3", "--scene", "crowd",
+                   "--eval-scenes", "default,crowd") == 0  # fmt: skip
     text = report([tmp_path / "X", tmp_path / "Y"], by_scene=True)
     assert "| scene | yield @ 45 (X) | yield @ 45 (Y) |" in text
     assert main(["report", str(tmp_path / "X"), str(tmp_path / "X") + "/"]) == 2
@@ -310,16 +313,17 @@ def test_validation_and_evaluation_episodes_of_one_cell_are_never_pooled(tmp_pat
 
 
 def test_a_training_scene_does_not_silently_label_another_envs_rows(tmp_path, capsys):
-    assert compare(tmp_path / "run", "--env", "sumo-intersection-v0", "--agents", "yield", "--svo", "45", "--scenario", "route_left") == 0
+    assert compare(tmp_path / "run", "--env", "sumo-intersection-v0", "--agents", "yield", "--svo", "45", "--scene", "route_left") == 0
     cell = cell_dir(tmp_path / "run", "sumo-intersection-v0__yield__seed0")
     assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "2", "--out", str(tmp_path / "ev")]) == 2
-    assert "--scenario is needed to evaluate a cell trained in scene 'route_left'" in capsys.readouterr().err
-    with pytest.raises(ConfigError, match="need eval_scenarios"):
-        ExperimentSpec(envs=["crosswalk-v0"], eval_envs=["crosswalk-v0", "sumo-crosswalk-v0"], agents=["yield"], train_scenario="crowd")
+    assert "--scene is needed to evaluate a cell trained in scene 'route_left'" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="need eval_scenes"):
+        ExperimentSpec(envs=["crosswalk-v0"], eval_envs=["crosswalk-v0", "sumo-crosswalk-v0"], agents=["yield"], train_scene="crowd")
 
 
 # -- faults at the edges ------------------------------------------------------------------
 @pytest.mark.parametrize("limit_kb", [40, 400])
+@pytest.mark.slow
 def test_a_file_size_limit_leaves_whole_csvs_and_no_temporary_files(tmp_path, limit_kb):
     import resource
     import subprocess

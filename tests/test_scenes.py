@@ -13,6 +13,7 @@ from hcdqn.cli import main
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import ExperimentSpec, run_cell
 from hcdqn.plots import plot_scenes
+from hcdqn.registration import env_class
 from hcdqn.results import summarize
 from helpers import cell_dir
 from hcdqn.scenario import SCENARIO_DIR, load_scenario, resolve_config
@@ -35,7 +36,7 @@ def yield_episode(env, seed):
 @pytest.mark.parametrize("env_id", ["crosswalk-v0", "sumo-crosswalk-v0"])
 @pytest.mark.parametrize("scene", CROSSWALK_SCENES)
 def test_every_crosswalk_scene_exists_on_both_backends_and_yield_clears_it(env_id, scene):
-    env = gym.make(env_id, scenario=scene, config={"observation": {"pedestrians": 10}})
+    env = gym.make(env_id, scene=scene, config={"observation": {"pedestrians": 10}})
     try:
         results = [yield_episode(env, 3_000_000 + i) for i in range(3)]
     finally:
@@ -45,7 +46,7 @@ def test_every_crosswalk_scene_exists_on_both_backends_and_yield_clears_it(env_i
 
 @pytest.mark.parametrize("scene", INTERSECTION_SCENES)
 def test_every_intersection_route_scene_runs(scene):
-    env = gym.make("sumo-intersection-v0", scenario=scene)
+    env = gym.make("sumo-intersection-v0", scene=scene)
     try:
         metrics = yield_episode(env, 3_000_000)
     finally:
@@ -53,6 +54,13 @@ def test_every_intersection_route_scene_runs(scene):
     assert metrics["episode_length_s"] > 0
     route = load_scenario(SCENARIO_DIR / f"{scene}.toml")["sumo"]["route"]
     assert env.unwrapped.scene["sumo"]["route"] == route
+
+
+@pytest.mark.parametrize(("env_id", "scene"), [("crosswalk-v0", "crosswalk"), ("sumo-crosswalk-v0", "crosswalk"),
+                                               ("sumo-intersection-v0", "intersection")])  # fmt: skip
+def test_the_default_scene_files_describe_the_defaults_each_env_declares(env_id, scene):
+    cls = env_class(env_id)
+    assert cls.resolved_config(scene=scene) == cls.resolved_config()
 
 
 def test_sumo_picks_the_network_of_the_crosswalk_position():
@@ -67,7 +75,7 @@ def test_sumo_picks_the_network_of_the_crosswalk_position():
 
 
 def test_sumo_jaywalkers_cross_on_the_unmarked_crossings_20_m_from_the_zebra():
-    env = gym.make("sumo-crosswalk-v0", scenario="jaywalkers", config={"pedestrians": {"jaywalker_fraction": 1.0}})
+    env = gym.make("sumo-crosswalk-v0", scene="jaywalkers", config={"pedestrians": {"jaywalker_fraction": 1.0}})
     try:
         env.reset(seed=1)
         u = env.unwrapped
@@ -86,7 +94,7 @@ def test_sumo_jaywalkers_cross_on_the_unmarked_crossings_20_m_from_the_zebra():
 
 @pytest.mark.parametrize("env_id", ["crosswalk-v0", "sumo-crosswalk-v0"])
 def test_a_mixture_draws_scenes_by_weight_reproducibly_per_seed(env_id):
-    env = gym.make(env_id, scenario="train_mix")
+    env = gym.make(env_id, scene="train_mix")
     try:
         names = []
         for seed in range(40):
@@ -129,46 +137,47 @@ def test_scene_errors_are_one_line():
         gym.make("crosswalk-v0", config={"scenes": {"crosswalk": 1}})
     with pytest.raises(ConfigError, match="sumo.route = 'left' is invalid for crosswalk-v0"):
         gym.make("crosswalk-v0", config={"scenes": {"default": 1, "route_left": 1}})
-    with pytest.raises(ConfigError, match=r"eval_scenarios: scene 'route_left' on crosswalk-v0: scene 'route_left' sets sumo keys \(route\), which crosswalk-v0 has not"):
-        ExperimentSpec(envs=["crosswalk-v0"], agents=["yield"], eval_scenarios=["route_left"])
+    with pytest.raises(ConfigError, match=r"eval_scenes: scene 'route_left' on crosswalk-v0: scene 'route_left' sets sumo keys \(route\), which crosswalk-v0 has not"):
+        ExperimentSpec(envs=["crosswalk-v0"], agents=["yield"], eval_scenes=["route_left"])
 
 
-def test_eval_scenarios_give_a_scenario_column_and_a_summary_per_scene(tmp_path):
+def test_eval_scenes_give_a_scene_column_and_a_summary_per_scene(tmp_path):
     spec = ExperimentSpec(envs=["crosswalk-v0"], agents=["yield"], svo=[45.0], eval_episodes=2,
-                          eval_scenarios=["default", "crowd"], train_steps=0)  # fmt: skip
+                          eval_scenes=["default", "crowd"], train_steps=0)  # fmt: skip
     cell, = spec.expand()
     result = run_cell(cell, spec, tmp_path)
     assert [e["scene"]["name"] for e in result["evaluations"]] == ["default", "crowd"]
     rows = pd.DataFrame([{**r, "scene_id": e["scene"]["scene_id"]} for e in result["evaluations"] for r in e["rows"]])
-    assert rows.groupby("scenario").size().to_dict() == {"crowd": 2, "default": 2}
+    assert rows.groupby("scene").size().to_dict() == {"crowd": 2, "default": 2}
     assert (tmp_path / "cells" / cell.run_id / "trajectory_crosswalk-v0_crowd.csv").is_file()
-    crowd = gym.make("crosswalk-v0", scenario="crowd")
-    assert rows[rows.scenario == "crowd"].iloc[0]["return"] == pytest.approx(yield_episode(crowd, 1_000_000)["return"])
+    crowd = gym.make("crosswalk-v0", scene="crowd")
+    assert rows[rows.scene == "crowd"].iloc[0]["return"] == pytest.approx(yield_episode(crowd, 1_000_000)["return"])
     crowd.close()
     summary = summarize(rows)
-    assert list(summary["scenario"]) == ["crowd", "default"] and list(summary["n"]) == [2, 2]
+    assert list(summary["scene"]) == ["crowd", "default"] and list(summary["n"]) == [2, 2]
     assert plot_scenes(tmp_path, summary).stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_cli_trains_on_a_mixture_and_evaluates_a_saved_run_in_a_scene(tmp_path):
     out = tmp_path / "mix"
-    assert main(["compare", "--agents", "dqn", "--svo", "45", "--steps", "300", "--episodes", "2", "--scenario", "train_mix",
+    assert main(["compare", "--agents", "dqn", "--svo", "45", "--steps", "300", "--episodes", "2", "--scene", "train_mix",
                  "--out", str(out), "--no-progress", "--no-plots"]) == 0  # fmt: skip
     episodes = pd.read_csv(out / "episodes.csv")
-    assert set(episodes["scenario"]) == {"train_mix"}
+    assert set(episodes["scene"]) == {"train_mix"}
     summary = pd.read_csv(out / "summary.csv")
-    assert list(summary.columns[:5]) == ["env_id", "scenario", "scene_id", "agent", "svo_deg"]
+    assert list(summary.columns[:5]) == ["env_id", "scene", "scene_id", "agent", "svo_deg"]
     run = cell_dir(out, "crosswalk-v0__dqn__svo45__seed0")
     for scene in ("jaywalkers", "near_crosswalk"):
-        assert main(["evaluate", str(run), "--env", "sumo-crosswalk-v0", "--episodes", "2", "--scenario", scene,
+        assert main(["evaluate", str(run), "--env", "sumo-crosswalk-v0", "--episodes", "2", "--scene", scene,
                      "--out", str(tmp_path / "ev")]) == 0  # fmt: skip
     evaluated = pd.read_csv(tmp_path / "ev" / "episodes.csv")
-    assert evaluated.groupby("scenario").size().to_dict() == {"jaywalkers": 2, "near_crosswalk": 2}
+    assert evaluated.groupby("scene").size().to_dict() == {"jaywalkers": 2, "near_crosswalk": 2}
 
 
 def test_a_training_scene_with_sumo_keys_is_refused_on_crosswalk_v0():
     with pytest.raises(ConfigError, match="scene 'route_left' sets sumo keys"):
-        ExperimentSpec(envs=["crosswalk-v0"], agents=["dqn"], train_scenario="route_left")
+        ExperimentSpec(envs=["crosswalk-v0"], agents=["dqn"], train_scene="route_left")
 
 
 def test_published_pedestrians_draw_one_normal_gap_and_read_the_yielding_cue():
@@ -191,8 +200,8 @@ def test_parity_of_the_two_backends_in_every_shared_scene(scene):
     """The ego and one waiting pedestrian at the same relative positions on both backends, in each
     scene of the suite (a jaywalker at an unmarked crossing in `jaywalkers`)."""
     config = {"observation": {"pedestrians": 10}}
-    sumo = gym.make("sumo-crosswalk-v0", scenario=scene, config=config)
-    highway = gym.make("crosswalk-v0", scenario=scene, config=config)
+    sumo = gym.make("sumo-crosswalk-v0", scene=scene, config=config)
+    highway = gym.make("crosswalk-v0", scene=scene, config=config)
     try:
         zebra = sumo.unwrapped.scene["crosswalk"]["position_m"]
         jaywalker = scene == "jaywalkers"

@@ -1,41 +1,53 @@
 """DQN with the SVO reward, in the style of CleanRL's dqn.py, on standard PyTorch.
 
-The env supplies the (SVO-mixed) reward; this module knows only gymnasium
-spaces. Hyperparameters live in ``DQNConfig``; ``train`` reads top to bottom:
-act epsilon-greedily, store, sample, compute the TD target, step the optimizer,
-update the target network. The Q-network is an ordinary ``nn.Module`` (an MLP, or
-a dueling one), trained with autograd and ``torch.optim``; the replay buffer and
-the update live on ``device`` (``auto``: cuda when there is one).
+The env supplies the (SVO-mixed) reward; this module knows only gymnasium spaces. ``train``
+reads top to bottom, one vector step per round:
+
+1. act: uniformly at random until ``learning_starts``, then epsilon-greedily, epsilon falling
+   linearly from ``epsilon_start`` to ``epsilon_end`` over ``exploration_fraction`` of the steps;
+2. store the step, a ``Batch`` (obs, actions, rewards, next_obs, terminated, horizon), in the
+   replay buffer (``remember``), with the true final observation of an episode that ended and
+   ``terminated`` without truncation (a truncated transition bootstraps); with ``n_steps`` > 1
+   through an n-step window;
+3. every ``train_freq`` rounds, ``gradient_steps`` updates (``DQNAgent.update``) on batches drawn
+   uniformly: the target r + gamma^h (1 - terminated) Q_target(s', a*), a* = argmax_a Q(s', a)
+   (double DQN; the target's own argmax without it), h the transition's horizon (1, or up to n);
+   the Huber loss on Q(s, a); one Adam step with the gradient norm clipped to ``max_grad_norm``;
+4. every ``target_update_interval`` env steps, copy the online network into the target;
+5. log each finished episode (``end_episodes``: its return), validate (keeping the best network)
+   and checkpoint.
+
+The Q-network is an ``nn.Module``: a pedestrian set encoder (``hcdqn.agents.pedestrian_encoders``)
+under an MLP or dueling head, or the MLP alone (``encoder = "mlp"``, for any Box observation).
+``DQNConfig()`` is the recipe the experiments use: deep-sets encoder, dueling head.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import os
-import random
 import tempfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from hcdqn.agents.pedestrian_encoders import ENCODERS, PedestrianSetEncoder, SetQNetwork
-from hcdqn.agents.replay import NStepWindow, PrioritizedReplayBuffer, ReplayBuffer
+from hcdqn.agents.replay import Batch, NStepWindow, ReplayBuffer
 from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, schema_of, setting
 from hcdqn.subprocess_env import info_of
 
-CHECKPOINT_FORMAT = "hcdqn-dqn-3"  # 3: torch state_dicts of standard modules and of a torch.optim optimizer
+CHECKPOINT_FORMAT = "hcdqn-dqn-4"  # 4: no global RNG states, no removed options; 3: torch state_dicts
 CHECKPOINT_KEYS = ("obs_shape", "n_actions", "config", "q", "target", "optimizer", "step", "updates", "episodes", "rng", "buffer")
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "sigmoid": nn.Sigmoid}
-
-
 BIG = 10**12
 
 
@@ -50,55 +62,35 @@ class DQNConfig(Settings):
     n_steps: int = setting(1, "int", 1, 1000, help="n-step returns: bootstrap after n rewards (1: one-step DQN)")
     hidden_sizes: tuple[int, ...] = setting((128, 128), "ints", 1, 65_536)
     activation: str = setting("relu", "str", choices=tuple(ACTIVATIONS), help="sigmoid is the seed paper's")
-    dueling: bool = setting(False, "bool", help="a value and an advantage head (Wang et al. 2016)")
-    encoder: str = setting("mlp", "str", choices=ENCODERS, help="deep-sets or ego-attention: one embedding per observed pedestrian, pooled")
+    dueling: bool = setting(True, "bool", help="a value and an advantage head (Wang et al. 2016); chosen on validation episodes")
+    encoder: str = setting("deep-sets", "str", choices=ENCODERS,
+                           help="deep-sets or ego-attention: one embedding per observed pedestrian, pooled (they read "
+                                "hcdqn's observation layout); mlp: the flat observation")  # fmt: skip
     encoder_width: int = setting(64, "int", 1, 65_536, help="set encoders: the embedding width")
     attention_heads: int = setting(2, "int", 1, 64, help="ego-attention: heads (a divisor of encoder_width)")
-    optimizer: str = setting("adam", "str", choices=("adam", "sgd"))
-    adam_implementation: str = setting("fused", "str", choices=("fused", "foreach", "for-loop"), help="torch.optim.Adam's kernel")
     adam_beta1: float = setting(0.9, "float", 0.0, 0.999999, help="the seed paper's momentum")
     adam_beta2: float = setting(0.999, "float", 0.0, 0.999999)
     adam_eps: float = setting(1e-8, "float", 0.0, 1.0)
-    sgd_momentum: float = setting(0.9, "float", 0.0, 1.0)
-    loss: str = setting("huber", "str", choices=("huber", "mse"))
     buffer_size: int = setting(100_000, "int", 1, 10**9)
-    prioritized_replay: bool = setting(False, "bool", help="proportional prioritised replay (Schaul et al. 2016)")
-    priority_alpha: float = setting(0.6, "float", 0.0, 1.0, help="prioritised replay: priority = (|TD error| + eps) ** alpha")
-    priority_beta: float = setting(0.4, "float", 0.0, 1.0, help="prioritised replay: importance-weight exponent at the start, annealed to 1")
-    priority_eps: float = setting(1e-6, "float", 1e-12, 1.0, help="prioritised replay: added to |TD error| (> 0: every transition can be drawn)")
     batch_size: int = setting(64, "int", 1, 10**6)
     learning_starts: int = setting(1_000, "int", 0, BIG)
-    train_freq: int = setting(2, "int", 1, 10**6, help="env steps (per env) between training rounds; 2 chosen on validation episodes")
+    train_freq: int = setting(
+        2, "int", 1, 10**6, help="env steps per env between training rounds; 2 chosen on validation episodes"
+    )
     gradient_steps: int = setting(1, "int", 1, 10**4, help="updates per training round")
-    target_update: str = setting("hard", "str", choices=("hard", "polyak"))
-    target_update_interval: int = setting(500, "int", 1, BIG, help="env steps between hard updates")
-    tau: float = setting(0.005, "float", 0.0, 1.0, help="polyak rate")
+    target_update_interval: int = setting(500, "int", 1, BIG, help="env steps between target-network copies")
     double_dqn: bool = setting(True, "bool")
-    epsilon_schedule: str = setting("linear", "str", choices=("linear", "exponential"))
     epsilon_start: float = setting(1.0, "float", 0.0, 1.0)
     epsilon_end: float = setting(0.05, "float", 0.0, 1.0)
-    exploration_fraction: float = setting(0.3, "float", 0.0, 1.0, help="linear: share of total_steps to reach epsilon_end")
-    epsilon_decay: float = setting(1e-4, "float", 0.0, 1e3, help="exponential: eps = end + (start - end) exp(-decay * step)")
+    exploration_fraction: float = setting(0.3, "float", 0.0, 1.0, help="share of total_steps to reach epsilon_end")
     max_grad_norm: float = setting(10.0, "float", 1e-9, 1e9)
     seed: int = setting(0, "int", 0, 2**32 - 1)
-    device: str = setting("cpu", "str", choices=("cpu", "cuda", "auto"), help="auto: cuda if available")
-    torch_threads: int = setting(1, "int", 1, 1024)
-    compile: bool = setting(False, "bool", help="torch.compile the update")
     num_envs: int = setting(1, "int", 1, 256, help="envs per learner (experiments; train takes any vector env)")
-    checkpoint_interval: int = setting(0, "int", 0, BIG, help="env steps between checkpoints; 0 = only at the end")
-    save_buffer: bool = setting(False, "bool", help="include the replay buffer in checkpoints (for exact resume)")
-    validation_interval: int = setting(0, "int", 0, BIG, help="env steps between greedy validations; 0 = none")
-    svo_range_deg: list[float] = setting([-45.0, 90.0], "range", -90.0, 90.0,
-                                         help="dqn-svo: the angles it learns, drawn per transition and per episode")  # fmt: skip
-    svo_range_ends: float = setting(0.0, "float", 0.0, 1.0,
-                                    help="dqn-svo: the share of drawn angles put on the range's two ends (half on each); the rest uniform")  # fmt: skip
-    svo_q: str = setting("mixed", "str", choices=("mixed", "per-term"),
-                         help="dqn-svo: one Q-value per action for the mixed reward, or one per action and reward term, Q = cos phi Q_ego + sin phi Q_ped (Abels et al. 2019)")  # fmt: skip
 
     def check(self) -> None:
         if self.batch_size > self.buffer_size:
             raise ConfigError(
-                f"dqn.batch_size = {self.batch_size} is invalid; allowed: at most dqn.buffer_size ({self.buffer_size})"
+                f"{self.SECTION}.batch_size = {self.batch_size} is invalid; allowed: at most {self.SECTION}.buffer_size ({self.buffer_size})"
             )
 
 
@@ -148,72 +140,45 @@ def make_q_network(input_dim: int, n_actions: int, cfg: DQNConfig, obs_dim: int 
     return SetQNetwork(encoder, head(encoder.width, n_actions, cfg.hidden_sizes, cfg.activation))
 
 
-def td_targets(rewards, next_q_target, terminated, discount, next_q_online=None) -> torch.Tensor:
-    """r + discount * (1 - terminated) * Q_target(s', a*), a* = argmax of the online net (double
-    DQN) or the target; `discount` is gamma, or gamma ** horizon per transition (n-step)."""
-    if next_q_online is not None:
-        best = next_q_online.argmax(dim=1, keepdim=True)
-        next_value = next_q_target.gather(1, best).squeeze(1)
-    else:
-        next_value = next_q_target.amax(dim=1)
-    return torch.addcmul(rewards, (1.0 - terminated) * discount, next_value)
-
-
-def epsilon_at(cfg: DQNConfig, step: int) -> float:
-    if cfg.epsilon_schedule == "exponential":
-        return cfg.epsilon_end + (cfg.epsilon_start - cfg.epsilon_end) * math.exp(-cfg.epsilon_decay * step)
-    return linear_epsilon(cfg.epsilon_start, cfg.epsilon_end, cfg.exploration_fraction, cfg.total_steps, step)
-
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-
-
-def make_optimizer(params, cfg: DQNConfig) -> torch.optim.Optimizer:
-    if cfg.optimizer == "sgd":
-        return torch.optim.SGD(params, lr=cfg.learning_rate, momentum=cfg.sgd_momentum)
-    kernel = {"foreach": {"foreach": True}, "fused": {"fused": True}, "for-loop": {"foreach": False}}[cfg.adam_implementation]
-    return torch.optim.Adam(params, lr=cfg.learning_rate, betas=(cfg.adam_beta1, cfg.adam_beta2), eps=cfg.adam_eps, **kernel)
-
-
 def resolve_device(name: str) -> torch.device:
+    """The torch device of "cpu", "cuda" or "auto" (cuda when there is one)."""
+    if name not in ("cpu", "cuda", "auto"):
+        raise ConfigError(f"device = {name!r} is invalid; allowed: one of 'cpu', 'cuda', 'auto'")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("dqn.device = 'cuda' is invalid here; allowed: cpu or auto (no CUDA device is available)")
+        raise ConfigError("device = 'cuda' is invalid here; allowed: cpu or auto (no CUDA device is available)")
     return torch.device(name)
 
 
 class DQNAgent:
-    """Networks, optimizer and counters; ``act`` is what evaluation calls."""
+    """Networks, optimizer, replay buffer and counters; ``act`` is what evaluation calls and
+    ``update`` one gradient step. A subclass changes what is stored, sampled, fed to the network
+    and logged through ``begin``, ``remember``, ``sample``, ``q_values`` and ``end_episodes``."""
 
     KIND = "dqn"  # checkpoints name the class that loads them
+    CONFIG = DQNConfig  # the class of its cfg, which checkpoints load
+    EXTRA_INPUTS = 0  # network inputs after the observation
     REWARD_TERMS = 1  # rewards per stored transition
 
-    def __init__(self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig) -> None:
+    def __init__(
+        self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig, device: str = "cpu"
+    ) -> None:
         cfg.validate()
-        torch.set_num_threads(cfg.torch_threads)
         self.cfg = cfg
         self.observation_space, self.action_space = observation_space, action_space
         self.obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
-        self.device = resolve_device(cfg.device)
-        seed_everything(cfg.seed)
-        self.q = self.make_network().to(self.device)
-        self.target = self.make_network().to(self.device)
-        self.target.load_state_dict(self.q.state_dict())
-        self.target.requires_grad_(False)
+        self.device = resolve_device(device)
+        with torch.random.fork_rng(devices=[]):  # initial weights from cfg.seed alone; torch's global RNG is left as it was
+            torch.default_generator.manual_seed(cfg.seed)
+            self.q = make_q_network(self.obs_dim + self.EXTRA_INPUTS, self.n_actions, cfg, self.obs_dim).to(self.device)
+        self.target = copy.deepcopy(self.q).requires_grad_(False)
         self.q_params = list(self.q.parameters())
-        self.optimizer = make_optimizer(self.q_params, cfg)
-        self.loss_fn = F.smooth_l1_loss if cfg.loss == "huber" else F.mse_loss
-        if cfg.prioritized_replay:
-            self.buffer = PrioritizedReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS,
-                                                  cfg.priority_alpha, cfg.priority_eps)  # fmt: skip
-        else:
-            self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS)
+        self.optimizer = torch.optim.Adam(
+            self.q_params, lr=cfg.learning_rate, betas=(cfg.adam_beta1, cfg.adam_beta2), eps=cfg.adam_eps, fused=True
+        )
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS)
         self.window: NStepWindow | None = None  # n-step returns: each env's last n transitions
-        self._update_step = torch.compile(self._td_step) if cfg.compile else self._td_step
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0  # env steps so far
         self.updates = 0
@@ -222,51 +187,33 @@ class DQNAgent:
 
     @property
     def epsilon(self) -> float:
-        return epsilon_at(self.cfg, self.step)
-
-    @property
-    def priority_beta(self) -> float:
-        """The importance-weight exponent, annealed linearly from ``cfg.priority_beta`` to 1."""
-        return self.cfg.priority_beta + (1.0 - self.cfg.priority_beta) * min(1.0, self.step / self.cfg.total_steps)
-
-    @property
-    def input_dim(self) -> int:
-        """The Q-network's input width."""
-        return self.obs_dim
-
-    def make_network(self) -> nn.Module:
-        """A Q-network of this agent's shape (the online one and the target)."""
-        return make_q_network(self.input_dim, self.n_actions, self.cfg, self.obs_dim)
+        cfg = self.cfg
+        return linear_epsilon(cfg.epsilon_start, cfg.epsilon_end, cfg.exploration_fraction, cfg.total_steps, self.step)
 
     def begin(self, n_envs: int) -> None:
         """``train`` starts (or resumes) on `n_envs` envs, each at the start of an episode."""
         self.window = NStepWindow(n_envs, self.cfg.n_steps, self.cfg.gamma) if self.cfg.n_steps > 1 else None
 
-    def remember(self, obs, next_obs, actions, rewards, terminated, infos: dict, done: np.ndarray) -> None:
-        """Store one vector step (`next_obs` holds the true final observations)."""
-        self.store(obs, next_obs, actions, rewards, terminated, done)
+    def remember(self, step: Batch, infos: dict, done: np.ndarray) -> None:
+        """Store one vector step (numpy arrays; ``next_obs``: the true final observations)."""
+        if self.window is not None:
+            step = self.window.push(step, done)
+        if step is not None:
+            self.buffer.add(*step)
 
-    def store(self, obs, next_obs, actions, rewards, terminated, done: np.ndarray) -> None:
-        """Into the buffer as they come, or through the n-step window."""
-        if self.window is None:
-            self.buffer.add(obs, next_obs, actions, rewards, terminated)
-            return
-        released = self.window.push(obs, next_obs, actions, rewards, terminated, done)
-        if released:
-            self.buffer.add(*released)
+    def sample(self) -> Batch:
+        """A training batch from the replay buffer."""
+        return self.buffer.sample(self.cfg.batch_size)
 
-    def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """(inputs, actions, rewards, next inputs, terminated, horizon) of the buffer slots `idx`."""
-        return self.buffer.gather(idx)
-
-    def inputs(self, obs: np.ndarray) -> np.ndarray:
-        """The Q-network's inputs for a batch of observations."""
-        return obs
+    def end_episodes(self, ended: list[tuple[int, dict]], returns: np.ndarray) -> list[float]:
+        """The logged returns of the episodes that just `ended` ((env, final info) pairs), from
+        each env's summed rewards `returns`."""
+        return [float(returns[i]) for i, _ in ended]
 
     @torch.inference_mode()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        x = self.inputs(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim))
-        return self.q(torch.as_tensor(x, device=self.device)).cpu().numpy()
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim), device=self.device)
+        return self.q(x).cpu().numpy()
 
     def act(self, obs: np.ndarray, epsilon: float = 0.0) -> np.ndarray | int:
         """Greedy (epsilon = 0) or epsilon-greedy actions for one observation or a batch."""
@@ -277,54 +224,34 @@ class DQNAgent:
                 actions[explore] = self.rng.integers(0, self.n_actions, int(explore.sum()))
         return actions if np.ndim(obs) > 1 else int(actions[0])
 
-    def update(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """One gradient step on a sampled batch; returns (loss, Q of the taken actions) as tensors
+    def update(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """One gradient step on `batch`; returns (loss, Q of the taken actions) as tensors
         (nothing is copied to the host)."""
-        idx = self.buffer.sample_indices(self.cfg.batch_size)
-        prioritized = self.cfg.prioritized_replay
-        weights = self.buffer.importance_weights(idx, self.priority_beta) if prioritized else None
-        loss, q_taken, td_errors = self._update_step(*self.batch(idx), weights)
-        if prioritized:
-            self.buffer.update_priorities(idx, td_errors)
-        self.updates += 1
-        return loss, q_taken
-
-    def discount(self, horizon: torch.Tensor) -> torch.Tensor | float:
-        """gamma, or gamma ** horizon per transition (n-step)."""
-        return torch.pow(self.cfg.gamma, horizon) if self.cfg.n_steps > 1 else self.cfg.gamma
-
-    def td_loss(self, obs, actions, rewards, next_obs, terminated, horizon, weights=None) -> tuple[torch.Tensor, ...]:
-        """(loss, Q of the taken actions, TD errors) of a batch, with the graph for the loss."""
+        obs, actions, rewards, next_obs, terminated, horizon = batch
         with torch.no_grad():
-            online_next = self.q(next_obs) if self.cfg.double_dqn else None
-            target = td_targets(rewards, self.target(next_obs), terminated, self.discount(horizon), online_next)
+            next_q = self.target(next_obs)
+            if self.cfg.double_dqn:  # the online network picks the action, the target values it
+                next_value = next_q.gather(1, self.q(next_obs).argmax(dim=1, keepdim=True)).squeeze(1)
+            else:
+                next_value = next_q.amax(dim=1)
+            discount = torch.pow(self.cfg.gamma, horizon) if self.cfg.n_steps > 1 else self.cfg.gamma
+            target = torch.addcmul(rewards, (1.0 - terminated) * discount, next_value)
         q_taken = self.q(obs).gather(1, actions.unsqueeze(1)).squeeze(1)
-        if weights is None:
-            loss = self.loss_fn(q_taken, target)
-        else:  # prioritised replay: importance-weighted
-            loss = (weights * self.loss_fn(q_taken, target, reduction="none")).mean()
-        return loss, q_taken, target - q_taken
-
-    def _td_step(self, *batch) -> tuple[torch.Tensor, ...]:
-        loss, q_taken, td_errors = self.td_loss(*batch)
+        loss = F.smooth_l1_loss(q_taken, target)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.q_params, self.cfg.max_grad_norm, foreach=True)
         self.optimizer.step()
-        return loss.detach(), q_taken.detach(), td_errors.detach()
+        self.updates += 1
+        return loss.detach(), q_taken.detach()
 
     def update_target(self) -> None:
-        if self.cfg.target_update == "hard":
-            self.target.load_state_dict(self.q.state_dict())
-            return
-        with torch.no_grad():
-            for p, tp in zip(self.q_params, self.target.parameters()):
-                tp.lerp_(p, self.cfg.tau)
+        self.target.load_state_dict(self.q.state_dict())
 
     # -- checkpoints ---------------------------------------------------------
-    def save(self, path: str | Path, include_buffer: bool | None = None) -> None:
-        """Write a checkpoint atomically (temporary file, then rename)."""
-        include_buffer = self.cfg.save_buffer if include_buffer is None else include_buffer
+    def save(self, path: str | Path, include_buffer: bool = True) -> None:
+        """Write a checkpoint atomically (temporary file, then rename); with the replay buffer,
+        training resumes from it exactly."""
         state = {
             "format": CHECKPOINT_FORMAT,
             "agent": self.KIND,
@@ -339,13 +266,8 @@ class DQNAgent:
             "episodes": self.episodes,
             "epsilon": self.epsilon,
             "best_score": self.best_score,
-            "rng": {
-                "agent": self.rng.bit_generator.state,
-                "python": random.getstate(),
-                "numpy": np.random.get_state(),
-                "torch": torch.get_rng_state(),
-            },
-            "buffer": self.buffer.state_dict() if include_buffer else None,
+            "rng": self.rng.bit_generator.state,
+            "buffer": self.buffer.state_dict() if include_buffer else None,  # with its generator's state
         }
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -355,12 +277,14 @@ class DQNAgent:
             torch.save(state, tmp)
             os.replace(tmp, path)
         except (OSError, RuntimeError) as exc:  # torch reports a full disk as a RuntimeError of its zip writer
-            raise OSError(getattr(exc, "errno", None) or 27, f"checkpoint not written ({str(exc).splitlines()[0][:120]})", str(path)) from None
+            raise OSError(
+                getattr(exc, "errno", None) or 27, f"checkpoint not written ({str(exc).splitlines()[0][:120]})", str(path)
+            ) from None
         finally:
             Path(tmp).unlink(missing_ok=True)
 
     @classmethod
-    def load(cls, path: str | Path, observation_space=None, action_space=None) -> DQNAgent:
+    def load(cls, path: str | Path, observation_space=None, action_space=None, device: str = "cpu") -> DQNAgent:
         """Load a checkpoint; with spaces given, check they match the checkpoint's."""
         try:
             state = torch.load(path, map_location="cpu", weights_only=False)
@@ -380,14 +304,14 @@ class DQNAgent:
         if state.get("agent", "dqn") != cls.KIND:
             raise ConfigError(f"checkpoint {path}: holds a {state.get('agent')!r} agent; allowed: a {cls.KIND!r} checkpoint here")
         try:
-            return cls._from_state(state, path, observation_space, action_space)
+            return cls._from_state(state, path, observation_space, action_space, device)
         except ConfigError:
             raise
         except Exception as exc:  # a tensor of the wrong shape, a mangled RNG state, ...
             raise ConfigError(f"checkpoint {path}: damaged ({type(exc).__name__}: {exc})".splitlines()[0][:300]) from None
 
     @classmethod
-    def _from_state(cls, state: dict, path, observation_space, action_space) -> DQNAgent:
+    def _from_state(cls, state: dict, path, observation_space, action_space, device: str) -> DQNAgent:
         obs_shape, n_actions = tuple(state["obs_shape"]), state["n_actions"]
         if observation_space is not None and tuple(observation_space.shape) != obs_shape:
             raise ConfigError(
@@ -395,18 +319,14 @@ class DQNAgent:
             )
         if action_space is not None and int(action_space.n) != n_actions:
             raise ConfigError(f"checkpoint {path}: {n_actions} actions do not match the env's {int(action_space.n)}")
-        cfg = DQNConfig.from_dict({k: v for k, v in state["config"].items()})
         obs_space = observation_space or gym.spaces.Box(-1.0, 1.0, shape=obs_shape, dtype=np.float32)
-        agent = cls(obs_space, action_space or gym.spaces.Discrete(n_actions), cfg)
+        agent = cls(obs_space, action_space or gym.spaces.Discrete(n_actions), cls.CONFIG.from_dict(state["config"]), device)
         agent.q.load_state_dict(state["q"])
         agent.target.load_state_dict(state["target"])
         agent.optimizer.load_state_dict(state["optimizer"])
         agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
-        agent.best_score = as_score(state.get("best_score"))
-        agent.rng.bit_generator.state = state["rng"]["agent"]
-        random.setstate(state["rng"]["python"])
-        np.random.set_state(state["rng"]["numpy"])
-        torch.set_rng_state(state["rng"]["torch"])
+        agent.best_score = as_score(state["best_score"])
+        agent.rng.bit_generator.state = state["rng"]
         if state["buffer"] is not None:
             agent.buffer.load_state_dict(state["buffer"])
         return agent
@@ -415,13 +335,7 @@ class DQNAgent:
 def finished_episodes(infos: dict, done: np.ndarray) -> list[tuple[int, dict]]:
     """(env index, final info) for each env that ended this step (gymnasium SAME_STEP autoreset)."""
     final = infos.get("final_info")
-    out = []
-    for i in np.flatnonzero(done):
-        if final is None:
-            out.append((int(i), {}))
-            continue
-        out.append((int(i), info_of(final, i)))
-    return out
+    return [(int(i), {} if final is None else info_of(final, i)) for i in np.flatnonzero(done)]
 
 
 def train(
@@ -430,15 +344,19 @@ def train(
     agent: DQNAgent | None = None,
     on_episode: OnEpisode | None = None,
     checkpoint_path: str | Path | None = None,
+    checkpoint_interval: int = 0,
     progress: Callable[[int], None] | None = None,
-    validate: Callable[[DQNAgent], float] | None = None,
+    validate: Callable[[DQNAgent], float | tuple] | None = None,
+    validation_interval: int = 0,
 ) -> DQNAgent:
     """Train on a vector env created with ``autoreset_mode=SAME_STEP``. Pass `agent` to resume.
 
-    With `validate` (greedy episodes on seeds the final evaluation does not use, returning a
-    score: a number such as the mean return, or a tuple compared element by element) and
-    ``validation_interval``, the best-scoring network so far
-    is saved next to the checkpoint as ``<name>_best.pt``; ``best_checkpoint`` finds it."""
+    With `checkpoint_path`, the agent and its replay buffer are saved there every
+    `checkpoint_interval` env steps (0: only at the end), to resume from. With `validate` (greedy
+    episodes on seeds the final evaluation does not use, returning a score: a number such as the
+    mean return, or a tuple compared element by element) and `validation_interval`, the
+    best-scoring network so far is saved next to the checkpoint as ``<name>_best.pt``
+    (``best_checkpoint`` finds it), without the buffer."""
     if agent is None:
         agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
     n_envs = envs.num_envs
@@ -461,7 +379,7 @@ def train(
         if "final_obs" in infos:
             for i in np.flatnonzero(infos["_final_obs"]):
                 real_next[i] = infos["final_obs"][i]
-        agent.remember(obs, real_next, actions, rewards, terminated, infos, done)
+        agent.remember(Batch(obs, actions, rewards, real_next, terminated, 1.0), infos, done)
         obs = next_obs
         returns += rewards
         lengths += 1
@@ -470,21 +388,20 @@ def train(
         # 3. learn
         if agent.step >= cfg.learning_starts and rounds % cfg.train_freq == 0:
             for _ in range(cfg.gradient_steps):
-                loss, q_taken = agent.update()
+                loss, q_taken = agent.update(agent.sample())
                 losses.append(loss)
                 qs.append(q_taken)
-            if cfg.target_update == "polyak":
-                agent.update_target()
-        if cfg.target_update == "hard" and agent.step % cfg.target_update_interval < n_envs:
+        if agent.step % cfg.target_update_interval < n_envs:
             agent.update_target()  # the step count just crossed a multiple of the interval
         # 4. log finished episodes
-        for i, info in finished_episodes(infos, done):
+        ended = finished_episodes(infos, done)
+        for (i, info), ret in zip(ended, agent.end_episodes(ended, returns)):
             agent.episodes += 1
             metrics = info.get("metrics", {})
             log = EpisodeLog(
                 step=agent.step,
                 episode=agent.episodes,
-                ret=float(returns[i]),
+                ret=ret,
                 collision=int(metrics.get("collision", info.get("collision", 0))),
                 length=int(lengths[i]),
                 epsilon=agent.epsilon,
@@ -498,14 +415,14 @@ def train(
                 on_episode(log)
         if progress:
             progress(n_envs)
-        # 5. validate, keeping the best network
-        if validate and cfg.validation_interval and agent.step % cfg.validation_interval < n_envs:
+        # 5. validate, keeping the best network; checkpoint
+        if validate and validation_interval and agent.step % validation_interval < n_envs:
             _validate(agent, validate, checkpoint_path)
             last_validated = agent.step
-        if checkpoint_path and cfg.checkpoint_interval and agent.step - last_checkpoint >= cfg.checkpoint_interval:
+        if checkpoint_path and checkpoint_interval and agent.step - last_checkpoint >= checkpoint_interval:
             agent.save(checkpoint_path)
             last_checkpoint = agent.step
-    if validate and cfg.validation_interval and last_validated != agent.step:  # the final network, once
+    if validate and validation_interval and last_validated != agent.step:  # the final network, once
         _validate(agent, validate, checkpoint_path)
     if checkpoint_path:
         agent.save(checkpoint_path)
@@ -520,9 +437,8 @@ def best_checkpoint(checkpoint_path: str | Path) -> Path:
 
 
 def as_score(score) -> tuple | None:
-    """A validation score as a tuple compared element by element (a number is a 1-tuple);
-    None (or an older checkpoint's -inf) for none yet."""
-    if score is None or score == -math.inf:
+    """A validation score as a tuple compared element by element (a number is a 1-tuple); None for none yet."""
+    if score is None:
         return None
     return tuple(float(x) for x in score) if isinstance(score, (tuple, list)) else (float(score),)
 
@@ -542,4 +458,3 @@ def make_vector_env(env_fns: list[Callable[[], gym.Env]], asynchronous: bool = F
     if asynchronous:
         return gym.vector.AsyncVectorEnv(env_fns, context="spawn", **kwargs)
     return gym.vector.SyncVectorEnv(env_fns, **kwargs)
-

@@ -3,51 +3,53 @@
 Why relabelling is exact. The env's reward is r_phi = cos(phi) r_ego + sin(phi) r_ped, and
 neither the dynamics nor termination depend on phi (``hcdqn.reward``, ``hcdqn.task``). So a
 stored transition (s, a, r_ego, r_ped, s', terminated) is a transition of the env at every
-angle: at phi its reward is cos(phi) r_ego + sin(phi) r_ped, the number the env would have
-returned had it run at phi. Each update draws an angle per sampled transition from
-``svo_range_deg``, relabels the reward at that angle and bootstraps from Q(s', phi, .) at the
-same angle, so the target is exactly the DQN target of the env at phi. Only the behaviour
-policy differs, which Q-learning allows (it is off-policy). With ``n_steps`` > 1 the stored
-terms are the n-step sums of r_ego and r_ped, and relabelling them is exact for the same
+angle: at phi its reward is ``svo_mix(r_ego, r_ped, phi)``, the number the env would have
+returned had it run at phi. Each sampled batch draws an angle per transition from
+``svo_range_deg``, relabels the reward at that angle and conditions both Q(s, phi, .) and the
+bootstrap Q(s', phi, .) on it, so the target is exactly the DQN target of the env at phi. Only the
+behaviour policy differs, which Q-learning allows (it is off-policy). With ``n_steps`` > 1 the
+stored terms are the n-step sums of r_ego and r_ped, and relabelling them is exact for the same
 reason (the sum is linear); the n-step return itself then follows the behaviour policy's
 actions, as n-step DQN always does.
 
 The env's observations and spaces are unchanged: the angle is this agent's input. In training
-each env acts at an angle drawn per episode; ``at_angle`` gives the greedy policy at one angle.
-Angles are drawn uniformly from the range, except a share ``svo_range_ends`` put on its two ends
-(half on each), where a uniform draw has neighbours on one side only.
-
-``svo_q = "per-term"`` learns a Q-value per reward term instead (the conditioned network of
-Abels et al. 2019, "Dynamic weights in multi-objective deep RL"): Q_ego(s, phi, a) and
-Q_ped(s, phi, a), each with its own target r_term + gamma Q_term(s', phi, a*), where a* is greedy
-for Q = cos phi Q_ego + sin phi Q_ped. Mixing the two targets at phi gives the mixed target
-above, so this is exact too; the network gets two error signals per transition instead of one.
+each env acts at an angle drawn per episode, and its logged return is the episode's return at
+that angle; ``at_angle`` gives the greedy policy at one angle. Angles are drawn uniformly from the
+range, except a share ``svo_range_ends`` put on its two ends (half on each), where a uniform draw
+has neighbours on one side only.
 """
 
 from __future__ import annotations
 
 import copy
-import math
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn as nn
 
-from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_q_network
+from hcdqn.agents.dqn import DQNAgent, DQNConfig
+from hcdqn.agents.replay import Batch
 from hcdqn.errors import ConfigError
+from hcdqn.scenario import setting
+from hcdqn.svo import svo_mix
+
+
+@dataclass
+class SvoDQNConfig(DQNConfig):
+    """DQN hyperparameters and the angles dqn-svo learns."""
+
+    SECTION = "dqn_svo"
+    svo_range_deg: list[float] = setting([-45.0, 90.0], "range", -90.0, 90.0,
+                                         help="the angles it learns, drawn per transition and per episode")  # fmt: skip
+    svo_range_ends: float = setting(0.0, "float", 0.0, 1.0,
+                                    help="the share of drawn angles put on the range's two ends (half on each); the rest uniform")  # fmt: skip
 
 
 def angle_condition(angles_deg) -> np.ndarray:
     """(cos phi, sin phi) rows for angles in degrees."""
     phi = np.radians(np.asarray(angles_deg, dtype=np.float64))
     return np.stack((np.cos(phi), np.sin(phi)), axis=-1).astype(np.float32)
-
-
-def return_at(metrics: dict, angle_deg: float) -> float:
-    """An episode's return at `angle_deg`, from its ``return_ego`` and ``return_ped``."""
-    phi = math.radians(angle_deg)
-    return math.cos(phi) * metrics["return_ego"] + math.sin(phi) * metrics["return_ped"]
 
 
 def step_reward_terms(infos: dict, done: np.ndarray) -> np.ndarray:
@@ -63,42 +65,21 @@ def step_reward_terms(infos: dict, done: np.ndarray) -> np.ndarray:
     return terms
 
 
-class PerTermQNetwork(nn.Module):
-    """Q(x, a) = cos phi Q_ego(x, a) + sin phi Q_ped(x, a), where (cos phi, sin phi) are the last
-    two inputs and `net` outputs both terms for every action (``terms``)."""
-
-    def __init__(self, net: nn.Module, n_actions: int) -> None:
-        super().__init__()
-        self.net, self.n_actions = net, n_actions
-
-    def terms(self, x: torch.Tensor) -> torch.Tensor:
-        """(batch, 2, actions): Q_ego and Q_ped."""
-        return self.net(x).unflatten(1, (2, self.n_actions))
-
-    @staticmethod
-    def mix(terms: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """Q of every action from its `terms` at the angle in the inputs `x`."""
-        return (terms * x[:, -2:, None]).sum(dim=1)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.mix(self.terms(x), x)
-
-
 class SvoDQNAgent(DQNAgent):
     """A DQN whose input is the observation and (cos phi, sin phi); trained once for every angle
     in ``cfg.svo_range_deg`` with the ``hcdqn.agents.dqn.train`` loop."""
 
     KIND = "dqn-svo"
+    CONFIG = SvoDQNConfig
+    EXTRA_INPUTS = 2  # cos phi, sin phi
     REWARD_TERMS = 2  # the buffer stores (r_ego, r_ped)
 
-    def __init__(self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig) -> None:
-        super().__init__(observation_space, action_space, cfg)
+    def __init__(
+        self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: SvoDQNConfig, device: str = "cpu"
+    ) -> None:
+        super().__init__(observation_space, action_space, cfg, device)
         self.low_deg, self.high_deg = cfg.svo_range_deg
         self.angles_deg = np.array([self.low_deg], dtype=np.float64)  # the angle of each env's episode, or one
-
-    @property
-    def input_dim(self) -> int:
-        return self.obs_dim + 2
 
     def at_angle(self, angle_deg: float | np.ndarray) -> SvoDQNAgent:
         """The greedy policy at `angle_deg` (a view sharing this agent's networks); given an angle
@@ -107,14 +88,11 @@ class SvoDQNAgent(DQNAgent):
         view.angles_deg = np.atleast_1d(np.asarray(angle_deg, dtype=np.float64))
         return view
 
-    def inputs(self, obs: np.ndarray) -> np.ndarray:
+    @torch.inference_mode()
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
         condition = np.broadcast_to(angle_condition(self.angles_deg), (len(obs), 2))
-        return np.concatenate((obs, condition), axis=1)
-
-    def make_network(self) -> nn.Module:
-        if self.cfg.svo_q == "mixed":
-            return super().make_network()
-        return PerTermQNetwork(make_q_network(self.input_dim, 2 * self.n_actions, self.cfg, self.obs_dim), self.n_actions)
+        return self.q(torch.as_tensor(np.concatenate((obs, condition), axis=1), device=self.device)).cpu().numpy()
 
     def _draw_angles(self, n: int) -> np.ndarray:
         u = self.rng.uniform(0.0, 1.0, n)
@@ -127,35 +105,35 @@ class SvoDQNAgent(DQNAgent):
         super().begin(n_envs)
         self.angles_deg = self._draw_angles(n_envs)
 
-    def remember(self, obs, next_obs, actions, rewards, terminated, infos: dict, done: np.ndarray) -> None:
-        self.store(obs, next_obs, actions, step_reward_terms(infos, done), terminated, done)
-        if done.any():  # a new episode, a new angle
-            self.angles_deg[done] = self._draw_angles(int(done.sum()))
+    def remember(self, step: Batch, infos: dict, done: np.ndarray) -> None:
+        super().remember(step._replace(rewards=step_reward_terms(infos, done)), infos, done)
 
-    def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        obs, actions, terms, next_obs, terminated, horizon = self.buffer.gather(idx)
-        u = torch.rand(len(actions), generator=self.buffer.generator, device=self.device)
+    def end_episodes(self, ended: list[tuple[int, dict]], returns: np.ndarray) -> list[float]:
+        """Each episode's return at the angle it was played at; then a new angle for each env's next episode."""
+        try:
+            logged = [
+                svo_mix(info["metrics"]["return_ego"], info["metrics"]["return_ped"], float(self.angles_deg[i]))
+                for i, info in ended
+            ]
+        except KeyError:
+            raise ConfigError("agent = 'dqn-svo' needs info['metrics'] with 'return_ego' and 'return_ped' at an episode's end; "
+                              "allowed: an hcdqn env") from None  # fmt: skip
+        if ended:
+            self.angles_deg[[i for i, _ in ended]] = self._draw_angles(len(ended))
+        return logged
+
+    def sample(self) -> Batch:
+        """A batch relabelled at an angle drawn per transition: the mixed reward, and (cos phi,
+        sin phi) appended to both observations."""
+        obs, actions, terms, next_obs, terminated, horizon = super().sample()
+        n, generator = len(actions), self.buffer.generator
+        u = torch.rand(n, generator=generator, device=self.device)
         if self.cfg.svo_range_ends:
-            ends = torch.rand(len(actions), generator=self.buffer.generator, device=self.device) < self.cfg.svo_range_ends
-            coin = torch.rand(len(actions), generator=self.buffer.generator, device=self.device) < 0.5
+            ends = torch.rand(n, generator=generator, device=self.device) < self.cfg.svo_range_ends
+            coin = torch.rand(n, generator=generator, device=self.device) < 0.5
             u = torch.where(ends, coin.to(u.dtype), u)
-        phi = torch.deg2rad(self.low_deg + (self.high_deg - self.low_deg) * u)
+        angles_deg = self.low_deg + (self.high_deg - self.low_deg) * u
+        phi = torch.deg2rad(angles_deg)
         condition = torch.stack((phi.cos(), phi.sin()), dim=1)
-        rewards = terms if self.cfg.svo_q == "per-term" else (terms * condition).sum(dim=1)
-        return torch.cat((obs, condition), 1), actions, rewards, torch.cat((next_obs, condition), 1), terminated, horizon
-
-    def td_loss(self, obs, actions, rewards, next_obs, terminated, horizon, weights=None) -> tuple[torch.Tensor, ...]:
-        """svo_q = "per-term": `rewards` are (r_ego, r_ped), and each term has its own target."""
-        if self.cfg.svo_q == "mixed":
-            return super().td_loss(obs, actions, rewards, next_obs, terminated, horizon, weights)
-        rows = torch.arange(len(actions), device=actions.device)
-        with torch.no_grad():
-            next_terms = self.target.terms(next_obs)  # one target pass: its terms, mixed for a* without double DQN
-            best = (self.q(next_obs) if self.cfg.double_dqn else PerTermQNetwork.mix(next_terms, next_obs)).argmax(dim=1)
-            target = torch.addcmul(rewards, ((1.0 - terminated) * self.discount(horizon)).unsqueeze(1), next_terms[rows, :, best])
-        q_terms = self.q.terms(obs)[rows, :, actions]
-        errors = self.loss_fn(q_terms, target, reduction="none").sum(dim=1)
-        loss = errors.mean() if weights is None else (weights * errors).mean()
-        condition = obs[:, -2:]
-        q_taken = (q_terms * condition).sum(dim=1)
-        return loss, q_taken, (target * condition).sum(dim=1) - q_taken
+        rewards = svo_mix(terms[:, 0], terms[:, 1], angles_deg)
+        return Batch(torch.cat((obs, condition), 1), actions, rewards, torch.cat((next_obs, condition), 1), terminated, horizon)

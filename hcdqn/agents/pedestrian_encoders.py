@@ -18,7 +18,7 @@ join the ego's features. The Q head over the pooled features is an MLP or duelin
 from __future__ import annotations
 
 import torch
-import torch.nn as nn
+from torch import nn
 
 from hcdqn.errors import ConfigError
 from hcdqn.interface import EGO_FIELDS, PEDESTRIAN_FIELDS

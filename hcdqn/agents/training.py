@@ -3,15 +3,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 
 @dataclass
 class EpisodeLog:
     step: int  # env steps so far, when the episode ended
     episode: int
-    ret: float  # its (SVO-mixed) return
+    ret: float  # its (SVO-mixed) return; dqn-svo: at the angle it was played at
     collision: int
     length: int  # policy steps
     epsilon: float

@@ -10,7 +10,7 @@ an acceleration, and the speed is clamped to [0, speed limit].
 Configure it like any highway-env env::
 
     gym.make("crosswalk-v0", config={"pedestrians": {"count": [2, 2]}, "svo": {"angle_deg": 0}})
-    gym.make("crosswalk-v0", scenario="scenarios/crosswalk.toml")
+    gym.make("crosswalk-v0", scene="crowd")
 
 A config that varies per episode (``hcdqn.scene_distribution``) is drawn at each reset;
 ``scene`` is the episode's concrete config, ``config`` the env's.
@@ -38,18 +38,19 @@ from highway_env.vehicle.objects import Obstacle, RoadObject
 
 from hcdqn.errors import ConfigError
 from hcdqn.interface import CROSSING, DONE, WAITING, EgoState, PedestrianState, Snapshot
-from hcdqn.pedestrian_model import Approach, Pedestrian, PedestrianSpec, SceneOptions, draw_pedestrians
+from hcdqn.pedestrian_model import Approach, Pedestrian, PedestrianSpec
 from hcdqn.scenario import (
     CURB_OFFSET_M,
     SCHEMA,
     at_end,
     default_config,
-    load_scenario,
     possible_values,
     resolve_config,
+    scenario_overrides,
+    scene_argument,
     speed_limit_mps,
 )
-from hcdqn.scene_distribution import SceneDistribution
+from hcdqn.scene_distribution import SceneDistribution, draw_episode
 from hcdqn.task import CrossingTask, Outcome
 
 SIDEWALK_M = 2.5
@@ -293,13 +294,15 @@ class CrosswalkEnv(AbstractEnv):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
-    def __init__(self, config: dict | None = None, render_mode: str | None = None, scenario: str | None = None) -> None:
+    def __init__(self, config: dict | None = None, render_mode: str | None = None, scene: str | None = None,
+                 scenario: str | None = None) -> None:  # fmt: skip
         if render_mode not in (None, *self.metadata["render_modes"]):
             allowed = ", ".join(repr(m) for m in (None, *self.metadata["render_modes"]))
             raise ConfigError(f"render_mode = {render_mode!r} is invalid; allowed: one of {allowed}")
-        if scenario is not None:  # the scenario file first, then `config` over it
-            config = load_scenario(scenario, config, extra_keys=self.highway_keys())
-        self._scene_options = SceneOptions()
+        scene = scene_argument(scene, scenario)
+        if scene is not None:
+            config = self.resolved_config(config, scene)
+        self._reset_options: dict | None = None  # of the reset in progress, read by ``_reset``
         self.scene_name, self.scene = "", {}  # the episode's scene and its concrete config
         self.task: CrossingTask | None = None
         self.last_snapshot: Snapshot | None = None
@@ -320,11 +323,12 @@ class CrosswalkEnv(AbstractEnv):
         return {k: v for k, v in cls.default_config().items() if k not in SCHEMA}
 
     @classmethod
-    def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
+    def resolved_config(cls, config: dict | None = None, scene: str | None = None, scenario: str | None = None) -> dict:
         """The env's config for these arguments, checked, without building a scene."""
-        if scenario is not None:
-            config = load_scenario(scenario, config, extra_keys=cls.highway_keys())
-        return cls._checked(resolve_config(config, base=cls.default_config(), extra_keys=cls.highway_keys()))
+        base, extra, scene = cls.default_config(), cls.highway_keys(), scene_argument(scene, scenario)
+        if scene is not None:  # the scene file's keys over the defaults, then `config` over them
+            base = resolve_config(scenario_overrides(scene), base=base, extra_keys=extra)
+        return cls._checked(resolve_config(config, base=base, extra_keys=extra))
 
     @staticmethod
     def _checked(config: dict) -> dict:
@@ -355,8 +359,8 @@ class CrosswalkEnv(AbstractEnv):
 
     # -- scene ---------------------------------------------------------------
     def _reset(self) -> None:
-        self.scene_name, self.scene = self.scenes.draw(self.np_random)
-        self.task = CrossingTask(self.scene)
+        episode = draw_episode(self.scenes, self.np_random, self._reset_options)  # as on the SUMO envs
+        self.scene_name, self.scene, self.task = episode.scene_name, episode.scene, episode.task
         cfg = self.scene
         w, length = cfg["road"]["lane_width_m"], cfg["road"]["length_m"]
         v_max = speed_limit_mps(cfg)
@@ -364,16 +368,10 @@ class CrosswalkEnv(AbstractEnv):
         c, s, n = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
         net.add_lane(*EGO_LANE[:2], StraightLane([0.0, 0.0], [length, 0.0], width=w, line_types=(s, c), speed_limit=v_max))
         net.add_lane(*ONCOMING_LANE[:2], StraightLane([length, -w], [0.0, -w], width=w, line_types=(n, c), speed_limit=v_max))
-        specs = draw_pedestrians(self.np_random, cfg)
-        if self._scene_options.pedestrians is not None:
-            specs = self._scene_options.pedestrians
-        self.road = CrosswalkRoad(net, cfg, specs, self.np_random, record_history=cfg["show_trajectories"])
+        self.road = CrosswalkRoad(net, cfg, episode.pedestrians, self.np_random, record_history=cfg["show_trajectories"])
         ego_cfg = cfg["ego"]
-        speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
-        if self._scene_options.ego_speed is not None:
-            speed = self._scene_options.ego_speed
         x = ego_cfg["start_m"] - ego_cfg["length_m"] / 2
-        ego = EgoVehicle(self.road, [x, 0.0], speed, ego_cfg["length_m"], ego_cfg["width_m"], v_max)
+        ego = EgoVehicle(self.road, [x, 0.0], episode.ego_speed, ego_cfg["length_m"], ego_cfg["width_m"], v_max)
         self.road.vehicles.append(ego)
         self.vehicle = ego
         self._add_oncoming_traffic(cfg["traffic"]["oncoming_vehicles"], length, v_max)
@@ -446,11 +444,11 @@ class CrosswalkEnv(AbstractEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: ``config`` (as highway-env), ``pedestrians`` (PedestrianSpecs or dicts, replacing the
-        drawn ones) and ``ego_speed`` [m/s], for scripted scenes."""
+        drawn ones) and ``ego_speed`` [m/s], for scripted scenes, read against the scene this reset draws."""
         if isinstance(options, dict) and "config" in options:
-            self.configure(options["config"])  # highway-env's reset option, checked before the scene options
+            self.configure(options["config"])  # highway-env's reset option, applied before the scene is drawn
             options = {k: v for k, v in options.items() if k != "config"}
-        self._scene_options = SceneOptions.parse(options, self.scene)
+        self._reset_options = options
         return super().reset(seed=seed)
 
     def step(self, action):

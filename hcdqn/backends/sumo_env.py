@@ -58,19 +58,20 @@ import numpy as np
 from hcdqn.errors import ConfigError, require_extra
 from hcdqn.interface import DONE, WAITING, EgoState, PedestrianState, Snapshot
 from hcdqn.path import RoutePath
-from hcdqn.pedestrian_model import Approach, Pedestrian, SceneOptions, draw_pedestrians
+from hcdqn.pedestrian_model import Approach, Pedestrian, SceneOptions
 from hcdqn.scenario import (
     at_end,
+    default_config,
     highest,
     is_distribution,
-    load_scenario,
     possible_values,
     resolve_config,
     scenario_overrides,
+    scene_argument,
     shown,
     speed_limit_mps,
 )
-from hcdqn.scene_distribution import SceneDistribution, combinations
+from hcdqn.scene_distribution import SceneDistribution, combinations, draw_episode
 from hcdqn.task import CrossingTask
 
 NET_DIR = Path(__file__).resolve().parent.parent.parent / "sumo_nets"
@@ -217,13 +218,12 @@ class SumoEnv(gym.Env):
     """A crossing scene in SUMO under the shared interface."""
 
     metadata = {"render_modes": []}
-    default_net = "crosswalk"
-    default_scenario: str | None = None
 
-    def __init__(self, config: dict | None = None, scenario: str | None = None, render_mode: str | None = None) -> None:
+    def __init__(self, config: dict | None = None, scene: str | None = None, render_mode: str | None = None,
+                 scenario: str | None = None) -> None:  # fmt: skip
         if render_mode is not None:
             raise ConfigError(f"render_mode = {render_mode!r} is invalid for SUMO envs; allowed: None (use sumo.gui = true)")
-        self.config = self._resolve(config, scenario)
+        self.config = self._resolve(config, scene_argument(scene, scenario))
         self.scenes = SceneDistribution(self.config)
         sumo = self.config["sumo"]
         self.step_length = sumo["step_length_s"]
@@ -246,15 +246,20 @@ class SumoEnv(gym.Env):
         self.last_snapshot: Snapshot | None = None
 
     @classmethod
-    def resolved_config(cls, config: dict | None = None, scenario: str | None = None) -> dict:
-        """The env's config for these arguments, checked (the network file included), without starting SUMO."""
-        return cls._resolve(config, scenario)
+    def default_config(cls) -> dict:
+        """The env's defaults: the scenario schema's (``hcdqn.scenario.SCHEMA``), with a subclass's own over them."""
+        return default_config()
 
     @classmethod
-    def _resolve(cls, config: dict | None, scenario: str | None) -> dict:
+    def resolved_config(cls, config: dict | None = None, scene: str | None = None, scenario: str | None = None) -> dict:
+        """The env's config for these arguments, checked (the network file included), without starting SUMO."""
+        return cls._resolve(config, scene_argument(scene, scenario))
+
+    @classmethod
+    def _resolve(cls, config: dict | None, scene: str | None) -> dict:
         """The config, every key checked, in every scene it can draw."""
-        default = load_scenario(cls.default_scenario, {"sumo": {"net": cls.default_net}})
-        base = resolve_config(scenario_overrides(scenario), base=default) if scenario else default  # its keys over the default
+        default = cls.default_config()
+        base = resolve_config(scenario_overrides(scene), base=default) if scene else default  # its keys over the defaults
         resolved = resolve_config(config, base=base)
         for variant in SceneDistribution(resolved).variants:  # every scene a draw can give
             for section, key in NETWORK_CHOICE_KEYS:
@@ -519,37 +524,33 @@ class SumoEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: ``pedestrians`` (PedestrianSpecs or dicts) and ``ego_speed`` [m/s], as on ``crosswalk-v0``."""
         super().reset(seed=seed)
-        # the same draws, in the same order, as crosswalk-v0: the scene, pedestrians, the ego's speed
-        self.scene_name, self.scene = self.scenes.draw(self.np_random)
+        episode = draw_episode(self.scenes, self.np_random, options, check=self._check_jaywalkers)  # as on crosswalk-v0
+        self.scene_name, self.scene, self.task = episode.scene_name, episode.scene, episode.task
         self._use_scene(self.scene)
-        self.task = CrossingTask(self.scene)
-        options = SceneOptions.parse(options, self.scene)
-        if options.pedestrians and any(p.jaywalker for p in options.pedestrians) and not self.network.jaywalk_points:
-            raise ConfigError(f"options.pedestrians jaywalker = true is invalid on {self.net_file.name}; allowed: false (no unmarked crossings)")
-        specs = draw_pedestrians(self.np_random, self.scene)
-        if options.pedestrians is not None:
-            specs = options.pedestrians
-        ego_cfg = self.scene["ego"]
-        speed = float(self.np_random.uniform(*ego_cfg["initial_speed_mps"]))
-        if options.ego_speed is not None:
-            self._check_ego_speed(options.ego_speed)
-            speed = options.ego_speed
+        if episode.options.ego_speed is not None:
+            self._check_ego_speed(episode.options.ego_speed)
         self._aux_rng = np.random.default_rng(int(self.np_random.integers(0, 2**63 - 1)))
         self._start(int(self._aux_rng.integers(0, 2**31 - 1)))
         self._load_route_geometry()
-        self._add_ego(speed)
+        self._add_ego(episode.ego_speed)
         self.sim.simulationStep()  # insert the ego
         self.t0 = self.sim.simulation.getTime()
         self.time, self.sim_steps = 0.0, 0  # since the ego's insertion
-        self._add_pedestrians(specs)
+        self._add_pedestrians(episode.pedestrians)
         self._add_background(self.scene["sumo"]["background_vehicles"], self.scene["traffic"]["oncoming_vehicles"])
         self.sim.vehicle.setSpeedMode(EGO_ID, 31 if self.native else 0)
-        self.speed, self.accel, self.s = speed, 0.0, ego_cfg["start_m"]
+        self.speed, self.accel, self.s = episode.ego_speed, 0.0, self.start_m
         self.collided = False
         self.bystander_hits: set[str] = set()
         self.arrived = False
         self.last_snapshot = self.read_snapshot()
         return self.task.reset(self.last_snapshot)
+
+    def _check_jaywalkers(self, scene: dict, options: SceneOptions) -> None:
+        """Scripted jaywalkers only on a network with unmarked crossings."""
+        network, _ = self.scene_network(scene)
+        if options.pedestrians and any(p.jaywalker for p in options.pedestrians) and not network.jaywalk_points:
+            raise ConfigError(f"options.pedestrians jaywalker = true is invalid on {network.path.name}; allowed: false (no unmarked crossings)")
 
     def _check_ego_speed(self, speed: float) -> None:
         """A scripted initial speed at which SUMO can insert the ego at this scene's start."""
@@ -743,9 +744,7 @@ class SumoCrosswalkEnv(SumoEnv):
 
     The geometry comes from the network; a scenario whose crosswalk differs from it is refused."""
 
-    default_net = "crosswalk"
-    default_scenario = "crosswalk"
-    DEFAULT_POSITION_M = 120.0  # sumo_nets/crosswalk's zebra
+    DEFAULT_POSITION_M = 120.0  # sumo_nets/crosswalk's zebra (the schema's crosswalk.position_m)
 
     @classmethod
     def network_name(cls, scene: dict) -> str:
@@ -781,8 +780,11 @@ class SumoCrosswalkEnv(SumoEnv):
 class SumoIntersectionEnv(SumoEnv):
     """A 4-arm priority intersection with zebra crossings on every arm."""
 
-    default_net = "intersection"
-    default_scenario = "intersection"
+    @classmethod
+    def default_config(cls) -> dict:
+        """The schema's defaults on sumo_nets/intersection (its first crossing on the straight route is centred at 94.5 m)."""
+        own = {"crosswalk": {"position_m": 94.5}, "sumo": {"net": "intersection"}}
+        return resolve_config(own, base=super().default_config())
 
     @classmethod
     def _check_config(cls, cfg: dict, base: dict, network: NetworkFile) -> None:

@@ -1,0 +1,299 @@
+"""Agent kinds: what the experiment code needs to know about each agent, in one class each.
+
+A kind says whether it learns (its seed is then part of its content), whether one cell serves
+every angle, whether its actions ignore the angle (one run then gives every angle's rows), which
+backends it runs on and which spec tables hold its hyperparameters; and it trains, loads from a
+cell folder, is rebuilt for the config it is evaluated in, and acts on a batch of observations
+at a batch of angles. A new agent is one class passed to ``register``."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Callable, ClassVar
+
+import numpy as np
+
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.agents.dqn_svo import SvoDQNAgent, SvoDQNConfig
+from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
+from hcdqn.agents.rules import RULES
+from hcdqn.errors import ConfigError
+from hcdqn.experiment.configs import make_env
+from hcdqn.experiment.evaluation import VALIDATION_SEED_BASE, run_episode
+from hcdqn.experiment.folder import CellFolder
+from hcdqn.registration import BACKENDS
+from hcdqn.scenario import Settings, resolve_config, schema_of
+from hcdqn.subprocess_env import SubprocessEnv
+from hcdqn.svo import svo_mix
+
+if TYPE_CHECKING:
+    from hcdqn.experiment.spec import Cell, ExperimentSpec
+
+SVO_KEYS = [k for k in schema_of(SvoDQNConfig) if k not in schema_of(DQNConfig)]  # dqn-svo's own (its dqn_svo table)
+
+
+@dataclass
+class Training:
+    """What a kind's ``train`` gets: the cell, its spec, its env config (``config``) and the config's
+    resolved form, its folder, the run.json it fills in, a progress callback, ``resume`` and the
+    torch device it trains on."""
+
+    cell: Cell
+    spec: ExperimentSpec
+    config: dict
+    resolved: dict
+    folder: CellFolder
+    run_info: dict
+    progress: Callable[[int], None] | None = None
+    resume: bool = False
+    device: str = "cpu"
+
+    def env_factory(self) -> Callable:
+        return functools.partial(make_env, self.cell.env_id, self.config)
+
+
+class AgentKind:
+    name: str  # its --agents name
+    learns: ClassVar[bool] = False  # trained, once per seed
+    all_angles: ClassVar[bool] = False  # one cell serves every angle of the spec
+    angle_blind: ClassVar[bool] = False  # acts the same at every angle: one run gives every angle's rows
+    backends: ClassVar[tuple[str, ...]] = ("highway", "sumo")
+    sections: ClassVar[tuple[str, ...]] = ()  # the spec tables of its hyperparameters, applied in turn
+    q_network: ClassVar[bool] = False  # its policy has ``q_values(observations)`` (at its angle: ``at_angle``)
+
+    def config(self, spec: ExperimentSpec, cell: Cell) -> Settings | None:
+        """Its resolved hyperparameters for `cell` (None for a kind without any)."""
+        return None
+
+    def content(self, spec: ExperimentSpec, cell: Cell) -> dict:
+        """What of `spec` defines a cell of this kind, beside its env, angles, seed and scene."""
+        return {}
+
+    def env_config(self, config: dict) -> dict:
+        """The env config it runs in, from the scene's."""
+        return config
+
+    def check(self, spec: ExperimentSpec, cell: Cell) -> None:
+        """Refuse a cell this kind cannot run (one line)."""
+        for env_id in (cell.env_id, *cell.eval_envs):
+            self.check_env(env_id)
+
+    def check_env(self, env_id: str) -> None:
+        if BACKENDS[env_id] not in self.backends:
+            envs = ", ".join(e for e, b in BACKENDS.items() if b in self.backends)
+            raise ConfigError(f"agent = {self.name!r} is invalid on {env_id}; allowed: {envs} only")
+
+    def train(self, job: Training) -> tuple[object, list[dict]]:
+        """(its policy, its training log's rows)."""
+        raise NotImplementedError
+
+    def load(self, folder: CellFolder, info: dict, observation_space=None, action_space=None):
+        """Its policy, saved in `folder` (whose run.json is `info`)."""
+        raise NotImplementedError
+
+    def policy_in(self, policy, resolved: dict):
+        """`policy` reading the env config `resolved` it is evaluated in."""
+        return policy
+
+    def act(self, policy, obs: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """Greedy actions for a batch of observations, row i at `angles[i]` degrees."""
+        return policy.act(obs)
+
+    def at_angle(self, policy, angle_deg: float):
+        """Its greedy policy at one angle."""
+        return policy
+
+
+class RuleKind(AgentKind):
+    """A rule of ``hcdqn.agents.rules``, built from the env config."""
+
+    all_angles = angle_blind = True
+
+    def __init__(self, name: str, rule: type) -> None:
+        self.name, self.rule = name, rule
+
+    def train(self, job: Training):
+        return self.rule(job.resolved), []
+
+    def load(self, folder, info, observation_space=None, action_space=None):
+        return self.rule(resolve_config(info["task_config"]))
+
+    def policy_in(self, policy, resolved: dict):
+        return self.rule(resolved)
+
+
+class NativeKind(RuleKind):
+    """SUMO's own driver model drives the ego (its actions are ignored)."""
+
+    backends = ("sumo",)
+
+    def __init__(self) -> None:
+        super().__init__("native", RULES["constant"])
+
+    def env_config(self, config: dict) -> dict:
+        return {**config, "sumo": {**config.get("sumo", {}), "driver": "native"}}
+
+
+class QLearningKind(AgentKind):
+    name, learns, sections = "qlearning", True, ("qlearning",)
+
+    def config(self, spec, cell) -> QLearningConfig:
+        return QLearningConfig.from_dict({**spec.overrides(cell, "qlearning"), "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+
+    def content(self, spec, cell) -> dict:
+        return {"qlearning": asdict(self.config(spec, cell))}
+
+    def train(self, job: Training):
+        cfg = self.config(job.spec, job.cell)
+        job.run_info["qlearning"] = asdict(cfg)
+        log = job.folder.training_log(job.cell.run_id)
+        env = job.env_factory()()
+        try:
+            policy = train_qlearning(env, job.resolved, cfg, on_episode=log)
+        finally:
+            env.close()
+            log.close()
+        np.savez(job.folder.qtable, q=policy.q, visits=policy.visits)
+        return policy, log.rows
+
+    def load(self, folder, info, observation_space=None, action_space=None):
+        task = resolve_config(info["task_config"])
+        n_actions = int(action_space.n) if action_space is not None else len(task["action"]["accelerations_mps2"])
+        agent = TabularQAgent(task, n_actions, QLearningConfig.from_dict(info.get("qlearning", {})))
+        try:
+            with np.load(folder.qtable) as data:
+                table, visits = data["q"], data["visits"]
+        except FileNotFoundError:
+            raise ConfigError(f"run {folder.path}: no qtable.npz; allowed: a Q-learning cell folder that finished training") from None
+        except Exception as exc:  # zip, pickle and key errors of a damaged file
+            raise ConfigError(f"run {folder.path}: qtable.npz is damaged ({type(exc).__name__}); allowed: one written by hcdqn") from None
+        if table.shape != agent.q.shape or visits.shape != agent.q.shape:
+            raise ConfigError(f"run {folder.path}: qtable.npz has shape {table.shape}; allowed: {agent.q.shape} for this run's config")
+        agent.q, agent.visits = table, visits
+        return agent
+
+    def policy_in(self, policy: TabularQAgent, resolved: dict) -> TabularQAgent:
+        """The table with its states binned by `resolved`."""
+        table = TabularQAgent(resolved, policy.n_actions, policy.cfg)
+        if table.q.shape != policy.q.shape:
+            raise ConfigError(
+                f"a Q-table of {policy.q.shape[0]} states cannot be evaluated where the observation gives {table.q.shape[0]}; "
+                "allowed: a scene with the observation keys the cell was trained with"
+            )
+        table.q, table.visits = policy.q, policy.visits
+        return table
+
+
+class DQNKind(AgentKind):
+    name, learns, sections, q_network = "dqn", True, ("dqn",), True
+    agent_class: ClassVar[type[DQNAgent]] = DQNAgent
+    config_class: ClassVar[type[DQNConfig]] = DQNConfig
+
+    def config(self, spec, cell) -> DQNConfig:
+        moved = next((k for k in spec.overrides(cell, "dqn") if k in SVO_KEYS), None)
+        if moved:
+            raise ConfigError(f"dqn.{moved} is invalid; allowed: dqn_svo.{moved} (dqn-svo's own keys have their own table)")
+        values = {k: v for section in self.sections for k, v in spec.overrides(cell, section).items()}
+        return self.config_class.from_dict({**values, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
+
+    def content(self, spec, cell) -> dict:
+        validation = [spec.validation_episodes, spec.validation_score, spec.validation_min_success, spec.validation_interval]
+        return {"dqn": asdict(self.config(spec, cell)), "validation": validation}
+
+    def train(self, job: Training):
+        cell, spec, folder = job.cell, job.spec, job.folder
+        cfg = self.config(spec, cell)
+        job.run_info["dqn"] = asdict(cfg)
+        agent = self.agent_class.load(folder.checkpoint, device=job.device) if job.resume and folder.checkpoint.exists() else None
+        logged = folder.logged_rows(agent.episodes) if agent is not None and agent.episodes else []
+        if logged is None:
+            agent, logged = None, []  # its training log is gone: start the cell again
+        if agent is None:
+            folder.best_network.unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
+        log = folder.training_log(cell.run_id, logged)
+        if job.progress and agent:
+            job.progress(agent.step)
+        # libsumo runs one simulation per process: one SUMO training env runs here and the validation
+        # env in a subprocess; several SUMO training envs run in subprocesses and the validation env here
+        sumo = BACKENDS[cell.env_id] == "sumo"
+        make = job.env_factory()
+        with contextlib.ExitStack() as cleanup:  # every env closed, and the log, whatever fails first
+            cleanup.callback(log.close)
+            envs = make_vector_env([make] * cfg.num_envs, asynchronous=sumo and cfg.num_envs > 1)
+            cleanup.callback(envs.close)
+            validate = None
+            if spec.validation_episodes:
+                validation_env = SubprocessEnv(make) if sumo and cfg.num_envs == 1 else make()
+                cleanup.callback(validation_env.close)
+                validate = functools.partial(self.validate, env=validation_env, spec=spec, cell=cell)
+            if agent is None:
+                agent = self.agent_class(envs.single_observation_space, envs.single_action_space, cfg, job.device)
+            policy = train(envs, cfg, agent=agent, on_episode=log, checkpoint_path=folder.checkpoint,
+                           checkpoint_interval=spec.checkpoint_interval, progress=job.progress, validate=validate,
+                           validation_interval=spec.validation_interval)  # fmt: skip
+        best = folder.evaluated_checkpoint
+        job.run_info["evaluated_checkpoint"] = best.name
+        job.run_info["best_validation_score"] = list(policy.best_score or ())
+        return (self.agent_class.load(best, device=job.device) if best != folder.checkpoint else policy), log.rows
+
+    def validate(self, agent: DQNAgent, env, spec: ExperimentSpec, cell: Cell) -> tuple:
+        """Its score on the validation episodes, which take the cell's angles in turn."""
+        angles = [cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)]
+        episodes = [run_episode(env, self.at_angle(agent, a), VALIDATION_SEED_BASE + i) for i, a in enumerate(angles)]
+        return spec.score(episodes, [svo_mix(m["return_ego"], m["return_ped"], a) for m, a in zip(episodes, angles)])
+
+    def load(self, folder, info, observation_space=None, action_space=None):
+        return self.agent_class.load(folder.evaluated_checkpoint, observation_space, action_space)
+
+
+class SvoDQNKind(DQNKind):
+    """One network for every angle in ``dqn_svo.svo_range_deg``, the angle an input."""
+
+    name, all_angles, sections = "dqn-svo", True, ("dqn", "dqn_svo")
+    agent_class, config_class = SvoDQNAgent, SvoDQNConfig
+    # the network sees blocks of this many rows (padded): a matrix product's last bits depend on its
+    # number of rows (up to 1e-6 on Q here), enough to flip a near-tie, so a fixed block keeps each
+    # angle's episodes the same whichever angles are evaluated with it
+    BLOCK = 16
+
+    def check(self, spec, cell) -> None:
+        super().check(spec, cell)
+        low, high = self.config(spec, cell).svo_range_deg
+        outside = [a for a in cell.angles if not low <= a <= high]
+        if outside:
+            raise ConfigError(
+                f"svo = {outside[0]:g} is invalid for agent 'dqn-svo'; allowed: angles in dqn_svo.svo_range_deg "
+                f"[{low:g}, {high:g}], the angles it learns (widen it to learn more)"
+            )
+
+    def act(self, policy: SvoDQNAgent, obs: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        rows = -(-len(obs) // self.BLOCK) * self.BLOCK
+        padded_obs, padded_angles = np.zeros((rows, obs.shape[1]), dtype=np.float32), np.zeros(rows)
+        padded_obs[: len(obs)], padded_angles[: len(obs)] = obs, angles
+        blocks = range(0, rows, self.BLOCK)
+        actions = [policy.at_angle(padded_angles[i : i + self.BLOCK]).act(padded_obs[i : i + self.BLOCK]) for i in blocks]
+        return np.concatenate(actions)[: len(obs)]
+
+    def at_angle(self, policy: SvoDQNAgent, angle_deg: float) -> SvoDQNAgent:
+        return policy.at_angle(angle_deg)
+
+
+AGENT_KINDS: dict[str, AgentKind] = {}
+
+
+def register(kind: AgentKind) -> AgentKind:
+    """Make `kind` an agent of experiments, the CLI's --agents and run.json files."""
+    AGENT_KINDS[kind.name] = kind
+    return kind
+
+
+def agent_kind(name: str) -> AgentKind:
+    if name not in AGENT_KINDS:
+        raise ConfigError(f"agent = {name!r} is invalid; allowed: one of {', '.join(AGENT_KINDS)}")
+    return AGENT_KINDS[name]
+
+
+for kind in (DQNKind(), SvoDQNKind(), QLearningKind(), *(RuleKind(n, r) for n, r in RULES.items()), NativeKind()):
+    register(kind)

@@ -316,7 +316,11 @@ COMMAND: list[str] = []  # this command line, recorded with the results it write
 def main(argv: list[str] | None = None) -> int:
     argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     for old, new in DEPRECATED_FLAGS.items():
-        if any(a == old or a.startswith(old + "=") for a in argv):
+        given = [flag for flag in (old, new) if any(a == flag or a.startswith(flag + "=") for a in argv)]
+        if len(given) == 2:
+            print(f"hcdqn: error: {old} and {new} are one option given twice; allowed: {new} alone", file=sys.stderr)
+            return 2
+        if given == [old]:
             deprecated(old, new)
     COMMAND[:] = ["hcdqn", *argv]
     args = build_parser().parse_args(argv)

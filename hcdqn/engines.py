@@ -102,9 +102,18 @@ def run_experiment(
         raise ConfigError(f"--retries = {retries!r} is invalid; allowed: an integer >= 0")
     import torch
 
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)  # with two threads, updates slowed 20-60x whenever the other core was busy
-    runner = ExperimentRunner(spec, out, resume=resume, command=command, device=device)
-    bar = tqdm(total=len(runner.cells), desc=f"{spec.name} cells", unit="cell", disable=not show_progress)
+    try:
+        runner = ExperimentRunner(spec, out, resume=resume, command=command, device=device)
+        return _run_cells(runner, engine, workers, retries, ray_address, show_progress)
+    finally:
+        torch.set_num_threads(threads)  # the caller's setting back
+
+
+def _run_cells(runner: ExperimentRunner, engine: str, workers: int, retries: int, ray_address: str | None,
+               show_progress: bool) -> pd.DataFrame:  # fmt: skip
+    bar = tqdm(total=len(runner.cells), desc=f"{runner.spec.name} cells", unit="cell", disable=not show_progress)
     try:
         if engine == "ray":
             _run_ray(runner, retries, ray_address, workers, bar)

@@ -178,9 +178,9 @@ def _q_cells(out: Path) -> list[tuple]:
 
     cells = []
     for folder in CellFolder.all_in(out):
-        info = folder.info(tuple(AGENT_KINDS))
-        kind = AGENT_KINDS[info["cell"]["agent"]]
-        if kind.q_network and folder.checkpoint.exists():
+        info = folder.info()
+        kind = AGENT_KINDS.get(info["cell"]["agent"])  # an agent of a kind this process has not registered has no Q figure
+        if kind is not None and kind.q_network and folder.checkpoint.exists():
             cells.append((folder, info, kind))
     return cells
 

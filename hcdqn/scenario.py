@@ -492,8 +492,10 @@ def scene_argument(scene: str | None, scenario: str | None) -> str | None:
     """An env's `scene` argument (a scene file's name or path), or its deprecated spelling `scenario`."""
     if scenario is None:
         return scene
+    if scene is not None:
+        raise ConfigError("scene= and scenario= are one argument given twice; allowed: scene= alone")
     deprecated("scenario=", "scene=")
-    return scenario if scene is None else scene
+    return scenario
 
 
 def parse_svo(value: Any, name: str = "svo") -> float:
@@ -680,7 +682,7 @@ def scenario_path(source: str | Path) -> Path:
         path = SCENARIO_DIR / f"{source}.toml"
     if not path.is_file():
         names = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
-        raise ConfigError(f"scenario '{source}' not found; allowed: a TOML path or one of {names}")
+        raise ConfigError(f"scene '{source}' not found; allowed: a TOML path or one of {names}")
     return path
 
 

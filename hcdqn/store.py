@@ -165,6 +165,11 @@ class ResultsStore:
             for key, value in (("schema", SCHEMA_VERSION), ("store_id", uuid.uuid4().hex), ("kind", kind)):
                 self.db.execute("INSERT INTO meta VALUES (?, ?)", (key, value))
             return
+        if meta.get("schema") == "1":  # schema 1 named the scene column `scenario`: renamed, every row kept
+            if "scenario" in [row[1] for row in self.db.execute("PRAGMA table_info(episodes)")]:
+                self.db.execute("ALTER TABLE episodes RENAME COLUMN scenario TO scene")
+            self.db.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
+            meta["schema"] = SCHEMA_VERSION
         if meta.get("schema") != SCHEMA_VERSION:
             raise ConfigError(f"{self.folder / STORE_NAME}: schema {meta.get('schema')!r} is from another hcdqn; allowed: {SCHEMA_VERSION}")
         if kind == "experiment" and meta["kind"] != "experiment":

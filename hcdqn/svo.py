@@ -19,5 +19,7 @@ def svo_mix(r_ego, r_ped, angle_deg):
     if isinstance(angle_deg, np.ndarray | np.generic):
         phi = np.radians(angle_deg)
         return np.cos(phi) * r_ego + np.sin(phi) * r_ped
-    phi = angle_deg.deg2rad()  # a torch tensor
-    return phi.cos() * r_ego + phi.sin() * r_ped
+    if hasattr(angle_deg, "deg2rad"):  # a torch tensor
+        phi = angle_deg.deg2rad()
+        return phi.cos() * r_ego + phi.sin() * r_ped
+    return svo_mix(np.asarray(r_ego), np.asarray(r_ped), np.asarray(angle_deg, dtype=np.float64))  # a list

@@ -76,7 +76,7 @@ CASES = [
                  "--ray-address = '127.0.0.1:1': cannot connect"),  # fmt: skip
     compare_case("ray-address-auto-no-cluster", ["--agents", "yield", "--engine", "ray", "--ray-address", "auto", "--out", "{d}/o"],
                  "--ray-address = 'auto': no Ray cluster there"),  # fmt: skip
-    compare_case("scenario-missing", ["--scene", "nowhere.toml", "--out", "{d}/o"], "scenario 'nowhere.toml' not found"),
+    compare_case("scenario-missing", ["--scene", "nowhere.toml", "--out", "{d}/o"], "scene 'nowhere.toml' not found"),
     compare_case("dqn-flag-unknown-key", ["--dqn", "nsteps=3", "--out", "{d}/o"], "unknown key 'dqn.nsteps'; allowed: total_steps"),
     compare_case("dqn-flag-bad-value", ["--dqn", "n_steps=0", "--out", "{d}/o"], "dqn.n_steps = 0 is invalid; allowed: an integer in [1, 1000]"),
     compare_case("dqn-flag-no-value", ["--dqn", "n_steps", "--out", "{d}/o"], "--dqn = 'n_steps' is invalid; allowed: KEY=VALUE pairs"),
@@ -106,7 +106,7 @@ CASES = [
     scenario_case("sumo-position-no-network", "[crosswalk]\nposition_m = { choice = [60, 75] }\n", "crosswalk.position_m = 75 is invalid for sumo-crosswalk-v0; allowed: one of 60, 120, 160", env="sumo-crosswalk-v0"),
     scenario_case("vary-fixed-key", "[reward]\ntime_penalty = { choice = [0.01, 0.02] }\n", "reward.time_penalty = {'choice': [0.01, 0.02]} is invalid: this key cannot vary per episode"),
     scenario_case("vary-empty-choice", "[pedestrians]\ncount = { choice = [] }\n", "pedestrians.count = {'choice': []} is invalid; allowed: {choice = [...]} with at least one value"),
-    scenario_case("scenes-unknown", "scenes = { nowhere = 1 }\n", "scenes.nowhere: scenario 'nowhere' not found"),
+    scenario_case("scenes-unknown", "scenes = { nowhere = 1 }\n", "scenes.nowhere: scene 'nowhere' not found"),
     scenario_case("scenes-zero-weights", "scenes = { crowd = 0 }\n", "scenes = {'crowd': 0} is invalid; allowed: a table of scene names"),
     scenario_case("scenes-fixed-key", "scenes = { crosswalk = 1 }\n", "scenes: scene 'crosswalk' sets simulation_frequency, which cannot vary per episode"),
     scenario_case("sumo-gui-no-display", "[sumo]\ngui = true\n", "sumo.gui = true is invalid here: no display", env="sumo-crosswalk-v0"),

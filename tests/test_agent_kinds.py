@@ -42,3 +42,11 @@ def test_a_kind_declares_the_backends_it_runs_on():
     assert agent_kind("native").backends == ("sumo",)
     with pytest.raises(ConfigError, match="agent = 'native' is invalid on crosswalk-v0; allowed: sumo-crosswalk-v0, sumo-intersection-v0 only"):
         ExperimentSpec(envs=["sumo-crosswalk-v0"], eval_envs=["sumo-crosswalk-v0", "crosswalk-v0"], agents=["native"])
+
+
+def test_register_refuses_a_name_that_would_not_name_a_folder_or_is_taken():
+    with pytest.raises(ConfigError, match="agent name '../evil' is invalid"):
+        register(RuleKind("../evil", BrakeHard))
+    with pytest.raises(ConfigError, match="agent = 'yield' is registered already"):
+        register(RuleKind("yield", BrakeHard))
+    assert "../evil" not in AGENT_KINDS and AGENT_KINDS["yield"].rule is not BrakeHard

@@ -183,3 +183,19 @@ def test_the_old_scenario_spellings_still_work_with_one_warning_each(tmp_path, c
     new = pd.read_csv(tmp_path / "spec" / "episodes.csv", dtype={"scene": str})
     assert sorted(new["scene"]) == ["crowd", "default"]
     assert set(pd.read_csv(tmp_path / "flag" / "episodes.csv", dtype={"scene": str})["scene"]) == {"crowd"}
+
+
+def test_an_old_and_a_new_spelling_together_are_refused(tmp_path, capsys):
+    import gymnasium as gym
+
+    from hcdqn.errors import ConfigError
+
+    spec = tmp_path / "both.toml"
+    spec.write_text('agents = ["yield"]\ntrain_scene = "crowd"\ntrain_scenario = "runners"\n')
+    assert main(["run", str(spec), "--out", str(tmp_path / "a")]) == 2
+    assert "'train_scenario' and 'train_scene' in both.toml are one key given twice" in capsys.readouterr().err
+    assert main(["compare", "--scene", "crowd", "--scenario", "runners", "--out", str(tmp_path / "b")]) == 2
+    assert "--scenario and --scene are one option given twice; allowed: --scene alone" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="scene= and scenario= are one argument given twice"):
+        gym.make("crosswalk-v0", scene="crowd", scenario="runners")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

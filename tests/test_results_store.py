@@ -383,3 +383,18 @@ def test_a_failed_write_names_the_file_not_its_temporary_file(tmp_path, monkeypa
         atomic_write_text(tmp_path / "summary.csv", "x")
     assert err.value.filename == str(tmp_path / "summary.csv") and ".tmp" not in str(err.value)
     assert not list(tmp_path.iterdir())
+
+
+def test_a_store_of_schema_1_is_read_with_its_scenario_column_renamed(tmp_path):
+    assert compare(tmp_path / "old", "--agents", "yield", "--svo", "45", "--scene", "crowd") == 0
+    before = read_episodes(tmp_path / "old")
+    db = sqlite3.connect(tmp_path / "old" / "results.sqlite")  # as an hcdqn of schema 1 wrote it
+    db.execute("ALTER TABLE episodes RENAME COLUMN scene TO scenario")
+    db.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+    db.commit()
+    db.close()
+    assert "| crosswalk-v0 | crowd | yield | 45 |" in report([tmp_path / "old"])
+    assert read_episodes(tmp_path / "old").equals(before)
+    cell = cell_dir(tmp_path / "old", "crosswalk-v0__yield__seed0")
+    assert main(["evaluate", str(cell), "--env", "crosswalk-v0", "--episodes", "2", "--scene", "default", "--out", str(tmp_path / "old")]) == 0
+    assert set(read_episodes(tmp_path / "old")["scene"]) == {"crowd", "default"}

@@ -39,7 +39,7 @@ def test_shipped_scenarios_load_and_the_default_matches():
 
 
 def test_scenario_file_errors(tmp_path):
-    with pytest.raises(ConfigError, match="scenario 'nope' not found"):
+    with pytest.raises(ConfigError, match="scene 'nope' not found"):
         load_scenario("nope")
     bad = tmp_path / "bad.toml"
     bad.write_text("[road]\nlength_m = = 3\n")

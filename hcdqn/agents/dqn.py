@@ -251,7 +251,7 @@ class DQNAgent:
     # -- checkpoints ---------------------------------------------------------
     def save(self, path: str | Path, include_buffer: bool = True) -> None:
         """Write a checkpoint atomically (temporary file, then rename); with the replay buffer,
-        training resumes from it exactly."""
+        the agent resumes from it exactly (its envs start new episodes)."""
         state = {
             "format": CHECKPOINT_FORMAT,
             "agent": self.KIND,

@@ -109,8 +109,9 @@ def evaluate(
             runs = []
             for i in group:
                 env = make_env(env_id, configs[i], render_mode="rgb_array" if video_dir else None)
-                cleanup.callback(env.close)
-                runs.append(EvaluationRun(record_video(env, video_dir, episodes=1, name_prefix=tags[i]) if video_dir else env, tags[i]))
+                env = record_video(env, video_dir, episodes=1, name_prefix=tags[i]) if video_dir else env
+                cleanup.callback(env.close)  # the recorder's close writes its video
+                runs.append(EvaluationRun(env, tags[i]))
             run_lockstep(lambda active, obs, group=group: act([group[k] for k in active], obs), runs, episodes, seed_base)
         for i, run in zip(group, runs):
             results[i] = run.results

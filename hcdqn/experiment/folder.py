@@ -71,9 +71,9 @@ class CellFolder:
     def write_info(self, info: dict) -> None:
         atomic_write_text(self.run_json, json.dumps(info, indent=2, default=str))
 
-    def info(self, agents: tuple[str, ...]) -> dict:
-        """Its run.json, checked: JSON with a cell of an agent in `agents` on a known env, a task config
-        and a plain run id; anything else gets one line naming the file."""
+    def info(self, agents: tuple[str, ...] | None = None) -> dict:
+        """Its run.json, checked: JSON with a cell of an agent in `agents` (None: any) on a known env, a
+        task config and a plain run id; anything else gets one line naming the file."""
         if not self.run_json.is_file():
             raise ConfigError(f"run {self.path}: no run.json (expected a folder RESULTS/cells/<run_id>)")
         try:
@@ -96,7 +96,7 @@ class CellFolder:
         run_id = info.get("run_id")
         if not isinstance(run_id, str) or run_id in ("", ".", "..") or Path(run_id).name != run_id or "\\" in run_id:
             raise self._damaged(f"run_id = {run_id!r} is not a plain name")
-        if cell["agent"] not in agents:
+        if agents is not None and cell["agent"] not in agents:
             raise ConfigError(f"{self.run_json}: agent = {cell['agent']!r} is invalid; allowed: one of {', '.join(agents)}")
         if cell.get("env_id") not in ENV_IDS:
             raise ConfigError(f"{self.run_json}: env_id = {cell.get('env_id')!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import re
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Callable, ClassVar
 
 import numpy as np
 
-from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, resolve_device, train
 from hcdqn.agents.dqn_svo import SvoDQNAgent, SvoDQNConfig
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
 from hcdqn.agents.rules import RULES
@@ -210,6 +211,9 @@ class DQNKind(AgentKind):
         logged = folder.logged_rows(agent.episodes) if agent is not None and agent.episodes else []
         if logged is None:
             agent, logged = None, []  # its training log is gone: start the cell again
+        job.run_info["device"] = str(resolve_device(job.device))
+        # a resumed cell goes on from its checkpoint: the agent exactly, its envs from new episodes
+        job.run_info["resumed_at_step"] = agent.step if agent is not None else None
         if agent is None:
             folder.best_network.unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
         log = folder.training_log(cell.run_id, logged)
@@ -283,15 +287,27 @@ class SvoDQNKind(DQNKind):
 AGENT_KINDS: dict[str, AgentKind] = {}
 
 
+AGENT_NAME = re.compile(r"[a-z0-9][a-z0-9_.+-]*")  # it names cells and their folders
+
+
 def register(kind: AgentKind) -> AgentKind:
-    """Make `kind` an agent of experiments, the CLI's --agents and run.json files."""
+    """Make `kind` an agent of experiments, the CLI's --agents and run.json files. Register it at
+    the top level of a module the run imports: worker processes import the main module, not the
+    state of the one that started them."""
+    if not isinstance(kind.name, str) or not AGENT_NAME.fullmatch(kind.name):
+        raise ConfigError(f"agent name {kind.name!r} is invalid; allowed: lower-case letters, digits and _ . + - (it names folders)")
+    if kind.name in AGENT_KINDS and AGENT_KINDS[kind.name] is not kind:
+        raise ConfigError(f"agent = {kind.name!r} is registered already; allowed: a new name")
     AGENT_KINDS[kind.name] = kind
     return kind
 
 
 def agent_kind(name: str) -> AgentKind:
     if name not in AGENT_KINDS:
-        raise ConfigError(f"agent = {name!r} is invalid; allowed: one of {', '.join(AGENT_KINDS)}")
+        raise ConfigError(
+            f"agent = {name!r} is invalid; allowed: one of {', '.join(AGENT_KINDS)} (an agent of your own must be registered "
+            "at the top level of a module the run imports)"
+        )
     return AGENT_KINDS[name]
 
 

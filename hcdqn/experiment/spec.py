@@ -160,6 +160,8 @@ class ExperimentSpec(Settings):
         sections = hyperparameter_sections()
         for variant in self.variants:
             if "train_scenario" in variant:
+                if "train_scene" in variant:
+                    raise ConfigError("variants.train_scenario and variants.train_scene are one key given twice; allowed: train_scene alone")
                 deprecated("variants.train_scenario", "variants.train_scene")
                 variant["train_scene"] = variant.pop("train_scenario")
             allowed = ("name", *sections, "train_scene")
@@ -188,7 +190,7 @@ class ExperimentSpec(Settings):
 
     def _check_hyperparameters(self) -> None:
         for section in hyperparameter_sections():
-            for table in [getattr(self, section), *(v.get(section, {}) for v in [*self.variants, *self.per_env.values()])]:
+            for table in [getattr(self, section, {}), *(v.get(section, {}) for v in [*self.variants, *self.per_env.values()])]:
                 for key, instead in SET_BY_SPEC.items():
                     if key in table:
                         raise ConfigError(
@@ -326,7 +328,7 @@ class ExperimentSpec(Settings):
         """The hyperparameter overrides of `section` (a spec table such as "dqn") for `cell`: the
         spec's, its training env's (``per_env``), then its variant's."""
         per_env = self.per_env.get(cell.env_id, {}).get(section, {})
-        return {**getattr(self, section), **per_env, **self.variant(cell.variant).get(section, {})}
+        return {**getattr(self, section, {}), **per_env, **self.variant(cell.variant).get(section, {})}  # a kind's own table: in variants
 
     def score(self, episodes: list[dict], returns: list[float]) -> tuple:
         """How a validation ranks a network (``validation_score``), compared element by element."""
@@ -356,6 +358,8 @@ def load_spec(path: str | Path) -> ExperimentSpec:
             raise ConfigError(f"unknown key '{key}' in {path.name}; allowed: {', '.join(sorted(known))}")
     for old, new in DEPRECATED_KEYS.items():
         if old in data:
+            if new in data:
+                raise ConfigError(f"'{old}' and '{new}' in {path.name} are one key given twice; allowed: '{new}' alone")
             deprecated(f"'{old}' in {path.name}", f"'{new}'")
             data[new] = data.pop(old)
     data.setdefault("name", path.stem)

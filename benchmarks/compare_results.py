@@ -1,5 +1,5 @@
 """Whether two results folders hold the same results: episodes.csv and training.csv compared as
-text, row by row, with run_id's content-hash suffix and eval_id set aside (they hash the content,
+text, row by row, in the columns both have, with run_id's content-hash suffix and eval_id set aside (they hash the content,
 which a refactor may spell differently) and an older `scenario` column read as `scene`.
 
     for s in highway sumo variants native; do
@@ -23,7 +23,7 @@ def load(path: str) -> pd.DataFrame:
     if "run_id" in frame:
         frame["run_id"] = [re.sub(r"__[0-9a-f]{8}$", "", r) for r in frame["run_id"]]
     frame = frame.drop(columns=[c for c in ("eval_id",) if c in frame])
-    keys = [c for c in ("run_id", "env_id", "scene", "svo_deg", "episode", "step") if c in frame]
+    keys = ["run_id", "env_id", "scene", "svo_deg", "episode"] if path.endswith("episodes.csv") else ["run_id", "episode", "step"]
     return frame.sort_values(keys).reset_index(drop=True)
 
 
@@ -37,10 +37,15 @@ def main() -> int:
     for folder in args.folders:
         for name in ("episodes.csv", "training.csv"):
             a, b = load(f"{args.before}/{folder}/{name}"), load(f"{args.after}/{folder}/{name}")
-            if a.shape != b.shape or list(a.columns) != list(b.columns):
-                print(f"{folder} {name}: shapes {a.shape} and {b.shape}, columns differing: {sorted(set(a.columns) ^ set(b.columns))}")
+            only = sorted(set(a.columns) ^ set(b.columns))
+            if len(a) != len(b):
+                print(f"{folder} {name}: {len(a)} rows before, {len(b)} after")
                 same = False
                 continue
+            if only:
+                print(f"{folder} {name}: columns in one folder only (not compared): {only}")
+            common = [c for c in a.columns if c in b.columns]
+            a, b = a[common], b[common]
             diff = a != b
             rows, columns = diff.any(axis=1), diff.any()
             print(f"{folder:10s} {name:13s} rows {len(a):5d}  differing {int(rows.sum()):5d}  in {list(columns[columns].index)}")

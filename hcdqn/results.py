@@ -21,7 +21,7 @@ from hcdqn.metrics import METRIC_NAMES
 
 EPISODE_COLUMNS = ["run_id", "eval_id", "env_id", "backend", "agent", "svo_deg", "seed", "scene", "scene_id", "episode",
                    *METRIC_NAMES]  # fmt: skip
-TRAINING_COLUMNS = ["run_id", "step", "episode", "return", "collision", "length", "epsilon", "loss", "q_mean"]
+TRAINING_COLUMNS = ["run_id", "step", "episode", "svo_deg", "return", "collision", "length", "epsilon", "loss", "q_mean"]
 SUMMARY_KEYS = ["env_id", "scene", "scene_id", "agent", "svo_deg"]
 
 

@@ -35,7 +35,7 @@ from hcdqn.errors import ConfigError
 from hcdqn.results import EPISODE_COLUMNS, TRAINING_COLUMNS, atomic_write_text, code_version, package_versions, summarize
 
 STORE_NAME = "results.sqlite"
-SCHEMA_VERSION = "2"  # 2: the scene column (was scenario)
+SCHEMA_VERSION = "2"  # 2: the scene column (was scenario), the training rows' svo_deg
 KINDS = ("experiment", "evaluations")  # a folder of `run`/`compare`/`train`, or of `evaluate` alone
 TEXT_COLUMNS = ("run_id", "eval_id", "env_id", "backend", "agent", "scene", "scene_id")  # never parsed as numbers
 CELLS_COLUMNS = ["run_id", "status", "error", "wall_s", "finished"]
@@ -82,6 +82,10 @@ def _row_values(row: dict, columns: list[str]) -> list:
             value = None if math.isnan(value) else value if column in EXACT_COLUMNS else round(value, 10)
         out.append(value)
     return out
+
+
+def _quoted(column: str) -> str:
+    return f'"{column}"'
 
 
 def _columns_sql(columns: list[str]) -> str:
@@ -165,9 +169,14 @@ class ResultsStore:
             for key, value in (("schema", SCHEMA_VERSION), ("store_id", uuid.uuid4().hex), ("kind", kind)):
                 self.db.execute("INSERT INTO meta VALUES (?, ?)", (key, value))
             return
-        if meta.get("schema") == "1":  # schema 1 named the scene column `scenario`: renamed, every row kept
+        if meta.get("schema") == "1":  # schema 1 named the scene column `scenario` and had no training angle
             if "scenario" in [row[1] for row in self.db.execute("PRAGMA table_info(episodes)")]:
                 self.db.execute("ALTER TABLE episodes RENAME COLUMN scenario TO scene")
+            if "svo_deg" not in [row[1] for row in self.db.execute("PRAGMA table_info(training)")]:
+                # schema 1 logged every return at the cell's own angle (dqn-svo's too): that is its angle
+                self.db.execute("ALTER TABLE training ADD COLUMN svo_deg REAL")
+                for cell_key, content in self.db.execute("SELECT cell_key, content FROM cells").fetchall():
+                    self.db.execute("UPDATE training SET svo_deg = ? WHERE cell_key = ?", (json.loads(content)["svo_deg"], cell_key))
             self.db.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
             meta["schema"] = SCHEMA_VERSION
         if meta.get("schema") != SCHEMA_VERSION:
@@ -239,7 +248,8 @@ class ResultsStore:
             db.execute("DELETE FROM cells WHERE cell_key = ?", (cell_key,))
             db.execute("INSERT INTO cells VALUES (?, ?, ?, 'done', NULL, ?, ?, ?)",
                        (cell_key, run_id, json.dumps(canonical(content)), wall_s, self._invocation(), _now()))  # fmt: skip
-            db.executemany(f"INSERT INTO training VALUES (?, {', '.join('?' * len(TRAINING_COLUMNS))})",
+            columns = ", ".join(map(_quoted, TRAINING_COLUMNS))  # by name: a migrated table has its columns in another order
+            db.executemany(f"INSERT INTO training (cell_key, {columns}) VALUES (?, {', '.join('?' * len(TRAINING_COLUMNS))})",
                            [[cell_key, *_row_values(r, TRAINING_COLUMNS)] for r in training])  # fmt: skip
             for evaluation in evaluations:
                 self._put_evaluation(db, evaluation)

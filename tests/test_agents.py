@@ -214,8 +214,8 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
         DQNAgent.load(tmp_path / "missing.pt")
     state = torch.load(tmp_path / "ok.pt", weights_only=False)
-    torch.save({**state, "format": "hcdqn-dqn-3"}, tmp_path / "old.pt")  # with global RNG states and removed options
-    with pytest.raises(ConfigError, match=r"format hcdqn-dqn-3 is from another hcdqn version; allowed: hcdqn-dqn-4 \(retrain\)"):
+    torch.save({**state, "format": "hcdqn-dqn-2"}, tmp_path / "old.pt")  # two formats back: not read
+    with pytest.raises(ConfigError, match=r"format hcdqn-dqn-2 is from another hcdqn version; allowed: hcdqn-dqn-4 \(retrain\)"):
         DQNAgent.load(tmp_path / "old.pt")
 
 
@@ -424,3 +424,22 @@ def test_validation_keeps_the_best_score_compared_element_by_element(tmp_path):
     assert best["step"] == 2000 and best["buffer"] is None and last["buffer"]["size"] == 2000  # the resumable one has the buffer
     assert DQNAgent.load(tmp_path / "a_best.pt").step == 2000
     assert as_score(None) is None and as_score(3) == (3.0,) and as_score([1, 2]) == (1.0, 2.0)
+
+
+def test_a_checkpoint_of_the_previous_format_loads_with_its_removed_options_dropped(tmp_path):
+    from hcdqn.agents.dqn import DQNAgent, DQNConfig
+
+    cfg = DQNConfig(encoder="mlp", dueling=False, hidden_sizes=(8,), buffer_size=64, batch_size=8)
+    env = Chain()
+    agent = DQNAgent(env.observation_space, env.action_space, cfg)
+    agent.save(tmp_path / "new.pt")
+    state = torch.load(tmp_path / "new.pt", weights_only=False)
+    old = {**state, "format": "hcdqn-dqn-3", "rng": {"agent": state["rng"], "python": random.getstate()},
+           "config": {**state["config"], "optimizer": "sgd", "prioritized_replay": True, "svo_q": "mixed", "compile": False}}  # fmt: skip
+    torch.save(old, tmp_path / "old.pt")
+    loaded = DQNAgent.load(tmp_path / "old.pt")
+    obs = np.eye(env.n, dtype=np.float32)
+    assert np.array_equal(loaded.q_values(obs), agent.q_values(obs)) and loaded.cfg == cfg
+    torch.save({**old, "config": {**old["config"], "svo_q": "per-term"}}, tmp_path / "per_term.pt")
+    with pytest.raises(ConfigError, match=r"per-term Q-values \(svo_q = 'per-term'\) were removed from hcdqn; allowed: retrain"):
+        DQNAgent.load(tmp_path / "per_term.pt")

@@ -33,7 +33,7 @@ def test_smoke_run_writes_the_documented_columns(smoke):
     assert list(summary.columns) == summary_columns()
     assert set(summary["svo_deg"]) == {0.0, 45.0} and set(summary["n"]) == {2}
     training = pd.read_csv(out / "training.csv")
-    assert list(training.columns) == ["run_id", "step", "episode", "return", "collision", "length", "epsilon", "loss", "q_mean"]
+    assert list(training.columns) == ["run_id", "step", "episode", "svo_deg", "return", "collision", "length", "epsilon", "loss", "q_mean"]
     assert set(map(run_name, training["run_id"])) == {"crosswalk-v0__dqn__svo0__seed0", "crosswalk-v0__dqn__svo45__seed0"}
     config = json.loads((out / "config.json").read_text())
     assert config["code"]["commit"] and config["versions"]["torch"] and config["command"][:2] == ["hcdqn", "compare"]

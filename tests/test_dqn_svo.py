@@ -80,6 +80,7 @@ def test_the_training_log_holds_each_episodes_return_at_the_angle_it_was_played_
     for log, angle in logs:
         m = log.metrics
         assert log.ret == pytest.approx(svo_mix(m["return_ego"], m["return_ped"], angle), abs=1e-9)
+        assert log.svo_deg == angle  # training.csv's svo_deg: the angle it was played at
         assert m["return"] == pytest.approx(m["return_ego"], abs=1e-9)  # the env's own return, at 0 deg
     assert max(abs(log.ret - log.metrics["return"]) for log, _ in logs) > 0.1
 
@@ -199,6 +200,7 @@ def test_a_sweep_trains_dqn_svo_once_and_simulates_a_rule_once(tmp_path):
     }
     training = pd.read_csv(tmp_path / "run" / "training.csv")
     assert set(map(run_name, training["run_id"])) == {"crosswalk-v0__dqn-svo__seed0"}
+    assert training["svo_deg"].between(-45.0, 90.0).all() and training["svo_deg"].nunique() == len(training)  # drawn per episode
     cell = cell_dir(tmp_path / "run", "crosswalk-v0__dqn-svo__seed0")
     assert {p.name for p in cell.glob("trajectory_*.csv")} == {"trajectory_crosswalk-v0_svo0.csv", "trajectory_crosswalk-v0_svo45.csv"}
     evaluated = evaluate_run(cell, "sumo-crosswalk-v0", 2, tmp_path / "on_sumo")  # hcdqn evaluate: every angle again

@@ -205,10 +205,10 @@ class DQNAgent:
         """A training batch from the replay buffer."""
         return self.buffer.sample(self.cfg.batch_size)
 
-    def end_episodes(self, ended: list[tuple[int, dict]], returns: np.ndarray) -> list[float]:
-        """The logged returns of the episodes that just `ended` ((env, final info) pairs), from
-        each env's summed rewards `returns`."""
-        return [float(returns[i]) for i, _ in ended]
+    def end_episodes(self, ended: list[tuple[int, dict]], returns: np.ndarray) -> list[tuple[float, float | None]]:
+        """(logged return, the angle it was played at, None for the env's) of the episodes that just
+        `ended` ((env, final info) pairs), from each env's summed rewards `returns`."""
+        return [(float(returns[i]), None) for i, _ in ended]
 
     @torch.inference_mode()
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -294,6 +294,8 @@ class DQNAgent:
             raise ConfigError(f"checkpoint {path}: file not found") from None
         except Exception as exc:  # torch raises many kinds for a corrupt file
             raise ConfigError(f"checkpoint {path}: corrupt or unreadable ({type(exc).__name__}: {exc})"[:300]) from None
+        if state["format"] == "hcdqn-dqn-3":
+            state = _from_format_3(state, cls.CONFIG, path)
         if state["format"] != CHECKPOINT_FORMAT:
             raise ConfigError(
                 f"checkpoint {path}: format {state['format']} is from another hcdqn version; allowed: {CHECKPOINT_FORMAT} (retrain)"
@@ -323,13 +325,29 @@ class DQNAgent:
         agent = cls(obs_space, action_space or gym.spaces.Discrete(n_actions), cls.CONFIG.from_dict(state["config"]), device)
         agent.q.load_state_dict(state["q"])
         agent.target.load_state_dict(state["target"])
-        agent.optimizer.load_state_dict(state["optimizer"])
+        if state["optimizer"] is not None:
+            agent.optimizer.load_state_dict(state["optimizer"])
         agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
         agent.best_score = as_score(state["best_score"])
         agent.rng.bit_generator.state = state["rng"]
         if state["buffer"] is not None:
             agent.buffer.load_state_dict(state["buffer"])
         return agent
+
+
+def _from_format_3(state: dict, config_class: type[DQNConfig], path) -> dict:
+    """A checkpoint of format hcdqn-dqn-3 in this format: its networks and counters as they are, the
+    removed options dropped from its config (refused where they shaped the network), the optimizer's
+    state only if it was Adam, and the agent's own generator (not the global RNG states it held)."""
+    config = state.get("config")
+    if not isinstance(config, dict) or not isinstance(state.get("rng"), dict):
+        return state  # damaged: the checks that follow say so
+    if config.get("svo_q", "mixed") != "mixed":
+        raise ConfigError(f"checkpoint {path}: per-term Q-values (svo_q = {config['svo_q']!r}) were removed from hcdqn; allowed: retrain")
+    known = schema_of(config_class)
+    return {**state, "format": CHECKPOINT_FORMAT, "config": {k: v for k, v in config.items() if k in known},
+            "optimizer": state["optimizer"] if config.get("optimizer", "adam") == "adam" else None,
+            "rng": state["rng"].get("agent"), "best_score": state.get("best_score")}  # fmt: skip
 
 
 def finished_episodes(infos: dict, done: np.ndarray) -> list[tuple[int, dict]]:
@@ -395,7 +413,7 @@ def train(
             agent.update_target()  # the step count just crossed a multiple of the interval
         # 4. log finished episodes
         ended = finished_episodes(infos, done)
-        for (i, info), ret in zip(ended, agent.end_episodes(ended, returns)):
+        for (i, info), (ret, angle) in zip(ended, agent.end_episodes(ended, returns)):
             agent.episodes += 1
             metrics = info.get("metrics", {})
             log = EpisodeLog(
@@ -408,6 +426,7 @@ def train(
                 loss=float(torch.stack(losses).mean()) if losses else math.nan,
                 q_mean=float(torch.cat(qs).mean()) if qs else math.nan,
                 metrics=metrics,
+                svo_deg=angle,
             )
             losses, qs = [], []
             returns[i], lengths[i] = 0.0, 0

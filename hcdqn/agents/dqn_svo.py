@@ -108,11 +108,12 @@ class SvoDQNAgent(DQNAgent):
     def remember(self, step: Batch, infos: dict, done: np.ndarray) -> None:
         super().remember(step._replace(rewards=step_reward_terms(infos, done)), infos, done)
 
-    def end_episodes(self, ended: list[tuple[int, dict]], returns: np.ndarray) -> list[float]:
-        """Each episode's return at the angle it was played at; then a new angle for each env's next episode."""
+    def end_episodes(self, ended: list[tuple[int, dict]], returns: np.ndarray) -> list[tuple[float, float | None]]:
+        """Each episode's return at the angle it was played at, and that angle; then a new angle for
+        each env's next episode."""
         try:
             logged = [
-                svo_mix(info["metrics"]["return_ego"], info["metrics"]["return_ped"], float(self.angles_deg[i]))
+                (svo_mix(info["metrics"]["return_ego"], info["metrics"]["return_ped"], float(self.angles_deg[i])), float(self.angles_deg[i]))
                 for i, info in ended
             ]
         except KeyError:

@@ -18,6 +18,7 @@ class EpisodeLog:
     loss: float  # mean TD loss since the last episode ended (NaN for tabular agents)
     q_mean: float  # mean Q of the taken actions since then (NaN for tabular agents)
     metrics: dict = field(default_factory=dict)  # the episode's metrics (``hcdqn.metrics``)
+    svo_deg: float | None = None  # the angle it was played at, where the agent chose one (dqn-svo); else the env's
 
 
 OnEpisode = Callable[[EpisodeLog], None]

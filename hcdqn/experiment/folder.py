@@ -105,8 +105,8 @@ class CellFolder:
     def _damaged(self, why: str) -> ConfigError:
         return ConfigError(f"{self.run_json}: damaged ({why}); allowed: the run.json hcdqn wrote (rerun the cell)")
 
-    def training_log(self, run_id: str, rows: list[dict] = ()) -> TrainingLog:
-        return TrainingLog(run_id, self.training_csv, rows)
+    def training_log(self, run_id: str, svo_deg: float, rows: list[dict] = ()) -> TrainingLog:
+        return TrainingLog(run_id, svo_deg, self.training_csv, rows)
 
     def logged_rows(self, episodes: int) -> list[dict] | None:
         """The first `episodes` rows of the live training log (written before a checkpoint that had
@@ -122,14 +122,15 @@ class TrainingLog:
     """A cell's training rows: kept in memory, and appended to its training.csv as a live log,
     which starts with `rows` (a resumed cell's, ``CellFolder.logged_rows``)."""
 
-    def __init__(self, run_id: str, path: Path, rows: list[dict] = ()) -> None:
-        self.run_id = run_id
+    def __init__(self, run_id: str, svo_deg: float, path: Path, rows: list[dict] = ()) -> None:
+        self.run_id, self.svo_deg = run_id, svo_deg  # the env's angle, for an episode of no angle of its own
         self.rows = list(rows)
         self.file = CsvAppender(path, TRAINING_COLUMNS, self.rows)
 
     def __call__(self, log: EpisodeLog) -> None:
-        row = {"run_id": self.run_id, "step": log.step, "episode": log.episode, "return": log.ret, "collision": log.collision,
-               "length": log.length, "epsilon": log.epsilon, "loss": log.loss, "q_mean": log.q_mean}  # fmt: skip
+        row = {"run_id": self.run_id, "step": log.step, "episode": log.episode, "svo_deg": self.svo_deg if log.svo_deg is None else log.svo_deg,
+               "return": log.ret, "collision": log.collision, "length": log.length, "epsilon": log.epsilon, "loss": log.loss,
+               "q_mean": log.q_mean}  # fmt: skip
         self.rows.append(row)
         self.file.write([row])
 

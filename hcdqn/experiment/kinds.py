@@ -149,7 +149,7 @@ class QLearningKind(AgentKind):
     def train(self, job: Training):
         cfg = self.config(job.spec, job.cell)
         job.run_info["qlearning"] = asdict(cfg)
-        log = job.folder.training_log(job.cell.run_id)
+        log = job.folder.training_log(job.cell.run_id, job.cell.svo_deg)
         env = job.env_factory()()
         try:
             policy = train_qlearning(env, job.resolved, cfg, on_episode=log)
@@ -216,7 +216,7 @@ class DQNKind(AgentKind):
         job.run_info["resumed_at_step"] = agent.step if agent is not None else None
         if agent is None:
             folder.best_network.unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
-        log = folder.training_log(cell.run_id, logged)
+        log = folder.training_log(cell.run_id, cell.svo_deg, logged)
         if job.progress and agent:
             job.progress(agent.step)
         # libsumo runs one simulation per process: one SUMO training env runs here and the validation

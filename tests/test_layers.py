@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-CORE = ["interface", "task", "reward", "risk", "metrics", "discretiser", "pedestrian_model", "scenario", "registration", "path", "errors",
-        "subprocess_env"]
+CORE = ["interface", "task", "svo", "reward", "risk", "metrics", "discretiser", "pedestrian_model", "scenario", "scene_distribution",
+        "registration", "path", "errors", "subprocess_env"]
 SIMULATORS = ["highway_env", "libsumo", "traci", "torch"]
 
 

@@ -275,9 +275,10 @@ class ResultsStore:
         """Refuse `evaluation` (its rows not needed) before it runs, where recording it would be refused."""
         self._refuse_conflicts(self.db, evaluation)
 
-    def _refuse_conflicts(self, db: sqlite3.Connection, evaluation: dict) -> None:
-        """A second name for a scene of this folder, or a second evaluation of one cell, env and
-        scene with other episodes, seeds or source (the summary would pool them)."""
+    def _refuse_conflicts(self, db: sqlite3.Connection, evaluation: dict) -> bool:
+        """Refuse a second name for a scene of this folder, or a second evaluation of one cell, env and
+        scene with other episodes, seeds or source (the summary would pool them). True for a scene
+        the folder does not hold yet."""
         scene = evaluation["scene"]
         named = db.execute("SELECT name FROM scenes WHERE env_id = ? AND scene_id = ?", (evaluation["env_id"], scene["scene_id"])).fetchone()
         if named is not None and named[0] != scene["name"]:
@@ -298,13 +299,13 @@ class ResultsStore:
                 f"on {evaluation['env_id']} in scene '{scene['name']}'; allowed: the same evaluation again (it replaces them), "
                 "or another --out"
             )
+        return named is None
 
     def _put_evaluation(self, db: sqlite3.Connection, evaluation: dict) -> None:
         """`evaluation`: eval_key, cell_key, run_id, source, env_id, scene (name, scene_id, keys),
         episodes, seed_base, content and rows (each with every EPISODE_COLUMNS key but eval_id and scene_id)."""
-        self._refuse_conflicts(db, evaluation)
         scene, key = evaluation["scene"], evaluation["eval_key"]
-        if db.execute("SELECT 1 FROM scenes WHERE env_id = ? AND scene_id = ?", (evaluation["env_id"], scene["scene_id"])).fetchone() is None:
+        if self._refuse_conflicts(db, evaluation):
             db.execute("INSERT INTO scenes VALUES (?, ?, ?, ?)",
                        (evaluation["env_id"], scene["scene_id"], scene["name"], json.dumps(canonical(scene["keys"]))))  # fmt: skip
         db.execute("DELETE FROM episodes WHERE eval_key = ?", (key,))

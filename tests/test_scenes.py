@@ -11,7 +11,7 @@ import hcdqn  # noqa: F401
 from hcdqn.agents.rules import YieldPolicy
 from hcdqn.cli import main
 from hcdqn.errors import ConfigError
-from hcdqn.experiment import ExperimentSpec, run_cell
+from hcdqn.experiment import ExperimentSpec, run_cell, run_episode
 from hcdqn.plots import plot_scenes
 from hcdqn.registration import env_class
 from hcdqn.results import summarize
@@ -24,13 +24,7 @@ INTERSECTION_SCENES = [f"route_{r}{t}" for r in ("straight", "left", "right") fo
 
 
 def yield_episode(env, seed):
-    rule = YieldPolicy(env.unwrapped.scene)
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(rule.act(obs))
-        done = terminated or truncated
-    return info["metrics"]
+    return run_episode(env, YieldPolicy(env.unwrapped.scene), seed)
 
 
 @pytest.mark.parametrize("env_id", ["crosswalk-v0", "sumo-crosswalk-v0"])

@@ -38,10 +38,11 @@ def run_cell(
     kind = agent_kind(cell.agent)
     folder = CellFolder.of(out, cell.run_id).create()
     config = env_config(cell.env_id, spec.training_overrides(cell.variant), cell.svo_deg)
-    resolved = resolved_env_config(cell.env_id, kind.env_config(config))
+    runs_in = kind.env_config(config)  # config with what the kind adds (SUMO's driver)
+    resolved = resolved_env_config(cell.env_id, runs_in)
     run_info = {"cell": asdict(cell), "run_id": cell.run_id, "cell_key": cell.key, "train_scene": scene_name(spec.train_scene_of(cell.variant)),
                 "task_config": task_config(resolved), "config": config}  # fmt: skip
-    job = Training(cell, spec, kind.env_config(config), resolved, folder, run_info, progress, resume, device)
+    job = Training(cell, spec, runs_in, resolved, folder, run_info, progress, resume, device)
     policy, training_rows = kind.train(job)
     folder.write_info(run_info)
     evaluations, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]

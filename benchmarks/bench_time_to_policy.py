@@ -1,20 +1,22 @@
-"""Time to a safe policy: wall-clock seconds of training plus validation until a prosocial DQN's
+"""Time to a safe policy: wall-clock seconds of training plus validation until a prosocial agent's
 greedy policy reaches at most 1% collisions and at least 95% success over 500 evaluation episodes,
-for hcdqn's DQN and stable-baselines3's, side by side in one run. Needs the bench extra:
-pip install -e '.[bench]'.
+for hcdqn's PQN (``--agent dqn``: its DQN) and stable-baselines3's DQN, side by side in one run. Needs the bench extra: pip install -e '.[bench]'.
 
-    python benchmarks/bench_time_to_policy.py [--env crosswalk-v0] [--seeds 0,1] [--budget 100000]
+    python benchmarks/bench_time_to_policy.py [--env crosswalk-v0] [--seeds 0,1,2,3,4] [--budget 100000]
 
-Both get the same env, network (an experiment's default: the deep-sets pedestrian encoder, SB3's
-features extractor, then an MLP 128x128, ReLU), hyperparameters (an experiment's defaults; SB3's
-DQN has no double DQN and no dueling head, so it gets a plain one), epsilon schedule in absolute
-steps, and recipe (an experiment's defaults):
+hcdqn's agent runs its default recipe (``PQNConfig()`` or ``DQNConfig()``). SB3's DQN gets hcdqn's
+DQN recipe (its hyperparameters, envs and epsilon schedule in absolute steps), twice: with hcdqn's
+network (the deep-sets pedestrian encoder as SB3's features extractor, then an MLP 128x128, ReLU;
+SB3's DQN has no double DQN and no dueling head, so it gets a plain one) and with SB3's default
+``MlpPolicy``. All get the same env and recipe of selection:
 every ``--check-every`` steps, greedy validation episodes (seeds 2,000,000 + i, timed) ranked by
 the experiment's ``validation_score`` (``ExperimentSpec.score``) keep the best network so far, which is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
 stopped as soon as the bar can no longer be met).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
-time (5x its whole run where hcdqn never reached the bar), and then its best figure is printed.
+time (``--limit``; 5x its whole run where hcdqn never reached the bar), and then its best figure
+is printed.
+The summary gives the median and the worst ratio of SB3's time to hcdqn's over the seeds.
 """
 
 from __future__ import annotations
@@ -30,12 +32,19 @@ from _extras import require
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
 from hcdqn.agents.pedestrian_encoders import PedestrianSetEncoder
+from hcdqn.agents.pqn import PQNConfig
+from hcdqn.agents.pqn import train as train_pqn
 from hcdqn.experiment import (
-    EVAL_SEED_BASE, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, run_episode,
+    EVAL_SEED_BASE, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, play_episodes,
 )  # fmt: skip
+from hcdqn.experiment.evaluation import EPISODE_SEED_BASES
+from hcdqn.experiment.kinds import VALIDATION_ENVS
 from hcdqn.registration import BACKENDS
+from hcdqn.cli import key_values
+from hcdqn.errors import ConfigError
 
 SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
+BAR_SEED_BASE = EVAL_SEED_BASE  # the bar's episodes; --episode-seeds validation: recipe searches' own
 MAX_COLLISIONS, MIN_SUCCESS = 0.01, 0.95
 
 
@@ -61,14 +70,25 @@ class Run:
         self.clock, self.best_score, self.best_policy = Clock(), None, None
         self.checks: list[tuple] = []  # (step, seconds, collision rate, success, episodes)
         self.reached: tuple[int, float] | None = None
+        self.sumo = BACKENDS[env_id] == "sumo"
+        # validation as the experiments run it: 16 envs in lockstep; on SUMO one, made afresh each
+        # time, as the bar check makes its own (one libsumo simulation per process)
+        self.validation_envs = [] if self.sumo else [make_env(env_id, config) for _ in range(VALIDATION_ENVS)]
+
+    def close(self) -> None:
+        for env in self.validation_envs:
+            env.close()
 
     def validate_and_check(self, step: int, policy, snapshot) -> None:
-        env = make_env(self.env_id, self.config)  # a fresh env each time: one libsumo simulation per process
+        envs = [make_env(self.env_id, self.config)] if self.sumo else self.validation_envs
         try:
-            episodes = [run_episode(env, policy, VALIDATION_SEED_BASE + i) for i in range(SPEC.validation_episodes)]
+            episodes = play_episodes(lambda _, obs: policy.act(obs), envs, SPEC.validation_episodes, VALIDATION_SEED_BASE)
         finally:
-            env.close()
+            if self.sumo:
+                envs[0].close()
         score = SPEC.score(episodes, [m["return"] for m in episodes])
+        validation = (f"validation {np.mean([m['collision'] for m in episodes]):4.0%} collisions "
+                      f"{np.mean([m['success'] for m in episodes]):4.0%} success return {np.mean([m['return'] for m in episodes]):6.2f}")  # fmt: skip
         if self.best_score is None or score > self.best_score:
             self.best_score, self.best_policy = score, snapshot()
         seconds = self.clock.elapsed()
@@ -79,7 +99,7 @@ class Run:
         success = float(np.mean([r["success"] for r in results]))
         self.checks.append((step, seconds, collisions, success, len(results)))
         print(f"  {self.name:18s} step {step:7d}  {seconds:7.1f} s  collisions {collisions:6.1%}  success {success:6.1%}"
-              f"  over {len(results)} episodes", flush=True)  # fmt: skip
+              f"  over {len(results)} episodes  ({validation})", flush=True)  # fmt: skip
         if len(results) == self.episodes and collisions <= MAX_COLLISIONS and success >= MIN_SUCCESS:
             self.reached = (step, seconds)
             raise BarReached
@@ -91,7 +111,7 @@ class Run:
         while len(results) < self.episodes:
             n = min(100, self.episodes - len(results))
             act = lambda _, obs: policy.act(obs)  # noqa: E731
-            results += evaluate(act, self.env_id, [self.config], [self.env_id], n, seed_base=EVAL_SEED_BASE + len(results))[0]
+            results += evaluate(act, self.env_id, [self.config], [self.env_id], n, seed_base=BAR_SEED_BASE + len(results))[0]
             if sum(r["collision"] for r in results) > MAX_COLLISIONS * self.episodes:
                 break
             if sum(1 - r["success"] for r in results) > (1 - MIN_SUCCESS) * self.episodes:
@@ -106,21 +126,23 @@ class Run:
         return f"best {collisions:.1%} collisions, {success:.1%} success over {n} episodes (step {step}, {seconds:.0f} s)"
 
 
-def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int) -> Run:
-    run = Run("hcdqn", env_id, config, episodes)
-    cfg = DQNConfig(total_steps=budget, seed=seed)
-    envs = make_vector_env([lambda: make_env(env_id, config)], asynchronous=BACKENDS[env_id] == "sumo")
+def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int, agent: str, overrides: dict) -> Run:
+    run = Run(f"hcdqn {agent}", env_id, config, episodes)
+    config_class, trainer = (PQNConfig, train_pqn) if agent == "pqn" else (DQNConfig, train)
+    cfg = config_class.from_dict({**overrides, "total_steps": budget, "seed": seed})
+    envs = make_vector_env([lambda: make_env(env_id, config)] * cfg.num_envs, asynchronous=BACKENDS[env_id] == "sumo")
 
     def validate(agent: DQNAgent) -> float:
         run.validate_and_check(agent.step, agent, lambda: GreedyQ(copy.deepcopy(agent.q)))
         return run.best_score
 
     try:
-        train(envs, cfg, validate=validate, validation_interval=check_every)
+        trainer(envs, cfg, validate=validate, validation_interval=check_every)
     except BarReached:
         pass
     finally:
         envs.close()
+        run.close()
     return run
 
 
@@ -131,8 +153,10 @@ class GreedyQ:
         self.net = net
 
     @torch.inference_mode()
-    def act(self, obs) -> int:
-        return int(self.net(torch.as_tensor(obs)[None]).argmax())
+    def act(self, obs: np.ndarray) -> np.ndarray | int:
+        """Actions for a batch of observations, or one action for one."""
+        actions = self.net(torch.as_tensor(obs).reshape(-1, obs.shape[-1])).argmax(dim=1).numpy()
+        return actions if obs.ndim > 1 else int(actions[0])
 
 
 class SB3Policy:
@@ -141,8 +165,10 @@ class SB3Policy:
     def __init__(self, model) -> None:
         self.model = model
 
-    def act(self, obs) -> int:
-        return int(self.model.predict(obs, deterministic=True)[0])
+    def act(self, obs: np.ndarray) -> np.ndarray | int:
+        """Actions for a batch of observations, or one action for one."""
+        actions = self.model.predict(obs, deterministic=True)[0]
+        return actions if obs.ndim > 1 else int(actions)
 
 
 def sb3_policy_kwargs(cfg: DQNConfig) -> dict:
@@ -166,24 +192,27 @@ def sb3_policy_kwargs(cfg: DQNConfig) -> dict:
     return kwargs | {"features_extractor_class": SetFeatures, "features_extractor_kwargs": {"cfg": cfg}}
 
 
-def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int, time_limit: float) -> Run:
+def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int, episodes: int, time_limit: float,
+            encoder: bool) -> Run:  # fmt: skip
+    """SB3's DQN with hcdqn's DQN recipe (``DQNConfig()``); its network hcdqn's (`encoder`) or SB3's
+    default ``MlpPolicy``, the one a user would pick."""
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    run = Run("stable-baselines3", env_id, config, episodes)
-    cfg = DQNConfig()  # the experiments' recipe
+    run = Run("sb3 hcdqn-encoder" if encoder else "sb3 MlpPolicy", env_id, config, episodes)
+    cfg = DQNConfig(total_steps=budget)  # hcdqn's DQN recipe, its epsilon schedule over the same steps
     steps = 5 * budget  # a step cap it does not reach within its time limit on these envs
     vec = SubprocVecEnv if BACKENDS[env_id] == "sumo" else DummyVecEnv
-    env = make_vec_env(lambda: make_env(env_id, config), n_envs=1, seed=seed, vec_env_cls=vec,
+    env = make_vec_env(lambda: make_env(env_id, config), n_envs=cfg.num_envs, seed=seed, vec_env_cls=vec,
                        vec_env_kwargs={"start_method": "spawn"} if vec is SubprocVecEnv else None)  # fmt: skip
     model = DQN(
         "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
         batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma, n_steps=cfg.n_steps, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
         target_update_interval=cfg.target_update_interval, exploration_initial_eps=cfg.epsilon_start,
         exploration_final_eps=cfg.epsilon_end, exploration_fraction=cfg.exploration_fraction * budget / steps,
-        max_grad_norm=cfg.max_grad_norm, policy_kwargs=sb3_policy_kwargs(cfg),
+        max_grad_norm=cfg.max_grad_norm, policy_kwargs=sb3_policy_kwargs(cfg) if encoder else None,
         seed=seed, device="cpu", verbose=0,
     )  # fmt: skip
 
@@ -200,37 +229,73 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
         pass
     finally:
         env.close()
+        run.close()
     return run
 
 
+def ratio(ours: Run, theirs: Run, limit: float) -> tuple[float, str]:
+    """SB3's time to the bar over hcdqn's, and how to print it: where SB3 did not reach the bar
+    within `limit`, a lower bound (limit / hcdqn's time); 0 where hcdqn did not reach it."""
+    if not ours.reached:
+        return 0.0, "hcdqn did not reach the bar"
+    if not theirs.reached:
+        return limit / ours.reached[1], f"> {limit / ours.reached[1]:.2f}x (not reached within {limit:.0f} s)"
+    value = theirs.reached[1] / ours.reached[1]
+    return value, f"{value:.2f}x"
+
+
 def main() -> None:
+    global SPEC, BAR_SEED_BASE  # the validation and the bar's episodes every run shares
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="crosswalk-v0")
-    parser.add_argument("--seeds", default="0,1")
+    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--agent", default="pqn", choices=("pqn", "dqn"), help="hcdqn's agent, with its default recipe")
     parser.add_argument("--budget", type=int, default=100_000, help="hcdqn's step budget")
     parser.add_argument("--check-every", type=int, default=SPEC.validation_interval)
     parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--limit", type=float, default=5.0, help="SB3's time limit, in multiples of hcdqn's time")
+    parser.add_argument("--recipe", default=None, metavar="KEY=VALUE,...", help="hcdqn's agent: keys over its default recipe (a candidate)")
+    parser.add_argument("--validation-episodes", type=int, default=SPEC.validation_episodes, help="at least 1")
+    parser.add_argument("--hcdqn-only", action="store_true", help="no SB3 runs: hcdqn's time and steps to the bar (recipe searches)")
+    parser.add_argument("--episode-seeds", default="evaluation", choices=tuple(EPISODE_SEED_BASES),
+                        help="the bar's episodes: the evaluation seeds, or validation (3,000,000 + i) to choose a recipe")  # fmt: skip
     args = parser.parse_args()
-    require("stable_baselines3", "bench")  # before hcdqn's run, which takes minutes
+    if args.validation_episodes < 1:
+        parser.error(f"--validation-episodes = {args.validation_episodes} is invalid; allowed: at least 1")
+    if not args.hcdqn_only:
+        require("stable_baselines3", "bench")  # before hcdqn's run, which takes minutes
     torch.set_num_threads(1)
+    SPEC = ExperimentSpec(validation_episodes=args.validation_episodes)
+    BAR_SEED_BASE = EPISODE_SEED_BASES[args.episode_seeds]
+    recipe = key_values(args.recipe, "--recipe")
+    (PQNConfig if args.agent == "pqn" else DQNConfig).from_dict(recipe)  # a bad key or value: one line, before any run
     config = env_config(args.env, {}, 45.0)
-    print(f"time to <= 1% collisions and >= 95% success over {args.episodes} episodes, prosocial DQN on {args.env}")
-    times = {"hcdqn": [], "stable-baselines3": []}
-    for seed in (int(s) for s in args.seeds.split(",")):
+    print(f"time to <= 1% collisions and >= 95% success over {args.episodes} episodes, prosocial agents on {args.env}")
+    ratios: dict[str, list[float]] = {"sb3 hcdqn-encoder": [], "sb3 MlpPolicy": []}
+    seeds = [int(s) for s in args.seeds.split(",")]
+    for seed in seeds:
         print(f"seed {seed}", flush=True)
-        ours = hcdqn_run(args.env, config, seed, args.budget, args.check_every, args.episodes)
-        limit = 5 * (ours.reached[1] if ours.reached else ours.clock.elapsed())
-        theirs = sb3_run(args.env, config, seed, args.budget, args.check_every, args.episodes, limit)
-        for run in (ours, theirs):
-            figure = f"{run.reached[1]:.0f} s ({run.reached[0]} steps)" if run.reached else f"not reached; {run.best_figure()}"
+        ours = hcdqn_run(args.env, config, seed, args.budget, args.check_every, args.episodes, args.agent, recipe)
+        limit = args.limit * (ours.reached[1] if ours.reached else ours.clock.elapsed())
+        runs = [ours] + [sb3_run(args.env, config, seed, args.budget, args.check_every, args.episodes, limit, encoder)
+                         for encoder in (True, False) if not args.hcdqn_only]  # fmt: skip
+        for run in runs:
+            figure = f"{run.reached[1]:.1f} s ({run.reached[0]} steps)" if run.reached else f"not reached; {run.best_figure()}"
             print(f"  {run.name:18s} {figure}")
-            times[run.name].append(run.reached[1] if run.reached else None)
-        if ours.reached and theirs.reached:
-            print(f"  ratio stable-baselines3 / hcdqn: {theirs.reached[1] / ours.reached[1]:.2f}x (target >= 3x)")
-        elif ours.reached:
-            print(f"  stable-baselines3 did not reach the bar within 5x hcdqn's time ({limit:.0f} s): ratio > 5x")
-    print("summary:", {k: [None if t is None else round(t) for t in v] for k, v in times.items()})
+        for theirs in runs[1:]:
+            value, text = ratio(ours, theirs, limit)
+            ratios[theirs.name].append(value)
+            print(f"  ratio {theirs.name} / {ours.name}: {text}", flush=True)
+    if args.hcdqn_only:
+        return
+    print(f"summary over seeds {args.seeds} (a ratio where SB3 did not reach the bar is its lower bound; 0: hcdqn did not):")
+    for name, values in ratios.items():
+        print(f"  {name:18s} / {ours.name}: median {np.median(values):.2f}x, worst {min(values):.2f}x "
+              f"(targets >= 3x and >= 2x): {', '.join(f'{v:.2f}' for v in values)}")  # fmt: skip
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except ConfigError as exc:  # a bad --recipe key or value
+        raise SystemExit(f"bench_time_to_policy.py: error: {exc}") from None

@@ -63,7 +63,7 @@ def _add_cell_options(p: argparse.ArgumentParser, *, one_cell: bool, svo_default
     p.add_argument("--backend", choices=sorted(BACKEND_ENVS), help="instead of --env: highway = crosswalk-v0, sumo = sumo-crosswalk-v0")
     p.add_argument("--svo", default=svo_default, help=f"SVO angle{s} in degrees or preset name{s}{many}")
     p.add_argument("--agents", default="dqn", help=f"agent{s}{many}: dqn, dqn-svo (one network for every --svo angle), "
-                   "qlearning, constant, ttc, yield, native (SUMO)")  # fmt: skip
+                   "pqn (parallel Q-learning, no replay), qlearning, constant, ttc, yield, native (SUMO)")  # fmt: skip
     p.add_argument("--seeds", default="0", help=f"training seed{s}{many}")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per cell")
     p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")
@@ -74,6 +74,8 @@ def _add_cell_options(p: argparse.ArgumentParser, *, one_cell: bool, svo_default
                    help="DQN hyperparameters over the defaults, e.g. encoder=mlp,n_steps=3 (values in TOML syntax; default: none)")  # fmt: skip
     p.add_argument("--dqn-svo", default=None, metavar="KEY=VALUE,...",
                    help="dqn-svo's own keys over --dqn, e.g. svo_range_ends=0.2 (default: none)")  # fmt: skip
+    p.add_argument("--pqn", default=None, metavar="KEY=VALUE,...",
+                   help="PQN hyperparameters over the defaults, e.g. num_envs=32,td_lambda=0.8 (default: none)")  # fmt: skip
     _add_run_options(p)
 
 
@@ -141,7 +143,7 @@ def _envs(args) -> list[str]:
     return _list(args.env or "crosswalk-v0")
 
 
-def _key_values(text: str | None, flag: str) -> dict:
+def key_values(text: str | None, flag: str) -> dict:
     """``a=1,b=deep-sets,c=[64,64]`` as a table: each value read as TOML, else as a string."""
     import tomllib
 
@@ -154,7 +156,7 @@ def _key_values(text: str | None, flag: str) -> dict:
     for part in filter(str.strip, parts):
         key, sep, value = part.partition("=")
         if not sep or not key.strip():
-            raise ConfigError(f"{flag} = {text!r} is invalid; allowed: KEY=VALUE pairs, comma-separated, e.g. n_steps=3")
+            raise ConfigError(f"{flag} = {text!r} is invalid; allowed: KEY=VALUE pairs, comma-separated, e.g. gamma=0.95")
         try:
             table[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -175,8 +177,9 @@ def _spec_from_flags(args, name: str):
         eval_episodes=args.episodes,
         train_scene=args.scene or "",
         eval_scenes=_list(args.eval_scenes or ""),
-        dqn=_key_values(args.dqn, "--dqn"),
-        dqn_svo=_key_values(args.dqn_svo, "--dqn-svo"),
+        dqn=key_values(args.dqn, "--dqn"),
+        dqn_svo=key_values(args.dqn_svo, "--dqn-svo"),
+        pqn=key_values(args.pqn, "--pqn"),
     )
 
 
@@ -293,6 +296,7 @@ def cmd_demo(args) -> int:
         seeds=[0],
         train_steps=args.steps,
         eval_episodes=args.episodes,
+        validation_episodes=30,  # the validation of its published table
     )
     print(f"hcdqn demo: {spec.description}; {args.steps} training steps per DQN, {args.episodes} evaluation episodes")
     args.engine, args.retries, args.resume, args.ray_address, args.no_plots, args.device = "local", 1, False, None, False, "cpu"

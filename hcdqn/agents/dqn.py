@@ -25,6 +25,7 @@ under an MLP or dueling head, or the MLP alone (``encoder = "mlp"``, for any Box
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 import tempfile
@@ -98,20 +99,20 @@ DQN_SCHEMA = schema_of(DQNConfig)
 
 
 class QNetwork(nn.Sequential):
-    """An MLP from observations to one Q-value per action: Linear and activation layers, so its
-    ``state_dict`` loads into a plain ``nn.Sequential`` of the same layers."""
+    """An MLP from observations to one Q-value per action: Linear (and LayerNorm) and activation
+    layers, so its ``state_dict`` loads into a plain ``nn.Sequential`` of the same layers."""
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
-        layers, width = mlp_layers(obs_dim, hidden_sizes, activation)
+    def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu", layer_norm: bool = False) -> None:
+        layers, width = mlp_layers(obs_dim, hidden_sizes, activation, layer_norm)
         super().__init__(*layers, nn.Linear(width, n_actions))
 
 
 class DuelingQNetwork(nn.Module):
     """Q(s, a) = V(s) + A(s, a) - mean_a A(s, a) over a shared MLP body (Wang et al. 2016)."""
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu") -> None:
+    def __init__(self, obs_dim: int, n_actions: int, hidden_sizes=(128, 128), activation: str = "relu", layer_norm: bool = False) -> None:
         super().__init__()
-        layers, width = mlp_layers(obs_dim, hidden_sizes, activation)
+        layers, width = mlp_layers(obs_dim, hidden_sizes, activation, layer_norm)
         self.body = nn.Sequential(*layers)
         self.value, self.advantage = nn.Linear(width, 1), nn.Linear(width, n_actions)
 
@@ -121,23 +122,27 @@ class DuelingQNetwork(nn.Module):
         return self.value(h) + advantage - advantage.mean(dim=1, keepdim=True)
 
 
-def mlp_layers(obs_dim: int, hidden_sizes, activation: str) -> tuple[list[nn.Module], int]:
-    """Linear and activation layers, and the width of their output."""
+def mlp_layers(obs_dim: int, hidden_sizes, activation: str, layer_norm: bool = False) -> tuple[list[nn.Module], int]:
+    """Linear (then LayerNorm, with `layer_norm`) and activation layers, and the width of their output."""
     layers, width = [], obs_dim
     for size in hidden_sizes:
-        layers += [nn.Linear(width, size), ACTIVATIONS[activation]()]
+        layers += [nn.Linear(width, size), *([nn.LayerNorm(size)] if layer_norm else []), ACTIVATIONS[activation]()]
         width = size
     return layers, width
 
 
 def make_q_network(input_dim: int, n_actions: int, cfg: DQNConfig, obs_dim: int | None = None) -> nn.Module:
     """The Q-network of `cfg` for inputs of `input_dim` entries, the first `obs_dim` of them the
-    observation (a set encoder reads its layout)."""
-    head = DuelingQNetwork if cfg.dueling else QNetwork
+    observation (a set encoder reads its layout). A config with ``layer_norm`` (PQN's) normalises
+    the head's hidden layers."""
+    head = functools.partial(
+        DuelingQNetwork if cfg.dueling else QNetwork, hidden_sizes=cfg.hidden_sizes, activation=cfg.activation,
+        layer_norm=getattr(cfg, "layer_norm", False),
+    )  # fmt: skip
     if cfg.encoder == "mlp":
-        return head(input_dim, n_actions, cfg.hidden_sizes, cfg.activation)
+        return head(input_dim, n_actions)
     encoder = PedestrianSetEncoder(obs_dim or input_dim, input_dim, cfg.encoder, cfg.encoder_width, cfg.attention_heads)
-    return SetQNetwork(encoder, head(encoder.width, n_actions, cfg.hidden_sizes, cfg.activation))
+    return SetQNetwork(encoder, head(encoder.width, n_actions))
 
 
 def resolve_device(name: str) -> torch.device:
@@ -160,6 +165,7 @@ class DQNAgent:
     CONFIG = DQNConfig  # the class of its cfg, which checkpoints load
     EXTRA_INPUTS = 0  # network inputs after the observation
     REWARD_TERMS = 1  # rewards per stored transition
+    REPLAY = True  # a target network and a replay buffer (PQN has neither)
 
     def __init__(
         self, observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete, cfg: DQNConfig, device: str = "cpu"
@@ -172,12 +178,12 @@ class DQNAgent:
         with torch.random.fork_rng(devices=[]):  # initial weights from cfg.seed alone; torch's global RNG is left as it was
             torch.default_generator.manual_seed(cfg.seed)
             self.q = make_q_network(self.obs_dim + self.EXTRA_INPUTS, self.n_actions, cfg, self.obs_dim).to(self.device)
-        self.target = copy.deepcopy(self.q).requires_grad_(False)
+        self.target = copy.deepcopy(self.q).requires_grad_(False) if self.REPLAY else None
         self.q_params = list(self.q.parameters())
         self.optimizer = torch.optim.Adam(
             self.q_params, lr=cfg.learning_rate, betas=(cfg.adam_beta1, cfg.adam_beta2), eps=cfg.adam_eps, fused=True
         )
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.seed, self.device, self.REWARD_TERMS) if self.REPLAY else None
         self.window: NStepWindow | None = None  # n-step returns: each env's last n transitions
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0  # env steps so far
@@ -259,7 +265,7 @@ class DQNAgent:
             "obs_shape": tuple(self.observation_space.shape),
             "n_actions": self.n_actions,
             "q": self.q.state_dict(),
-            "target": self.target.state_dict(),
+            "target": self.target.state_dict() if self.target is not None else None,
             "optimizer": self.optimizer.state_dict(),
             "step": self.step,
             "updates": self.updates,
@@ -267,7 +273,7 @@ class DQNAgent:
             "epsilon": self.epsilon,
             "best_score": self.best_score,
             "rng": self.rng.bit_generator.state,
-            "buffer": self.buffer.state_dict() if include_buffer else None,  # with its generator's state
+            "buffer": self.buffer.state_dict() if include_buffer and self.buffer is not None else None,  # with its generator's state
         }
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -324,7 +330,8 @@ class DQNAgent:
         obs_space = observation_space or gym.spaces.Box(-1.0, 1.0, shape=obs_shape, dtype=np.float32)
         agent = cls(obs_space, action_space or gym.spaces.Discrete(n_actions), cls.CONFIG.from_dict(state["config"]), device)
         agent.q.load_state_dict(state["q"])
-        agent.target.load_state_dict(state["target"])
+        if agent.target is not None:
+            agent.target.load_state_dict(state["target"])
         if state["optimizer"] is not None:
             agent.optimizer.load_state_dict(state["optimizer"])
         agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
@@ -348,6 +355,16 @@ def _from_format_3(state: dict, config_class: type[DQNConfig], path) -> dict:
     return {**state, "format": CHECKPOINT_FORMAT, "config": {k: v for k, v in config.items() if k in known},
             "optimizer": state["optimizer"] if config.get("optimizer", "adam") == "adam" else None,
             "rng": state["rng"].get("agent"), "best_score": state.get("best_score")}  # fmt: skip
+
+
+def true_next_obs(next_obs: np.ndarray, infos: dict) -> np.ndarray:
+    """The observations each env's action led to: an ended episode's final one, not the reset one
+    that gymnasium's SAME_STEP autoreset returns in its place."""
+    real_next = next_obs.copy()
+    if "final_obs" in infos:
+        for i in np.flatnonzero(infos["_final_obs"]):
+            real_next[i] = infos["final_obs"][i]
+    return real_next
 
 
 def finished_episodes(infos: dict, done: np.ndarray) -> list[tuple[int, dict]]:
@@ -378,9 +395,8 @@ def train(
     if agent is None:
         agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
     n_envs = envs.num_envs
-    obs, _ = envs.reset(seed=[cfg.seed + agent.episodes * 7919 + i for i in range(n_envs)])
+    obs, returns, lengths = start_training(envs, agent)
     agent.begin(n_envs)
-    returns, lengths = np.zeros(n_envs), np.zeros(n_envs, dtype=int)
     losses, qs = [], []
     last_checkpoint = last_validated = agent.step
     rounds = 0
@@ -393,11 +409,7 @@ def train(
         next_obs, rewards, terminated, truncated, infos = envs.step(actions)
         done = terminated | truncated
         # 2. store, with the true final observation of an episode that ended (not the reset one)
-        real_next = next_obs.copy()
-        if "final_obs" in infos:
-            for i in np.flatnonzero(infos["_final_obs"]):
-                real_next[i] = infos["final_obs"][i]
-        agent.remember(Batch(obs, actions, rewards, real_next, terminated, 1.0), infos, done)
+        agent.remember(Batch(obs, actions, rewards, true_next_obs(next_obs, infos), terminated, 1.0), infos, done)
         obs = next_obs
         returns += rewards
         lengths += 1
@@ -412,37 +424,21 @@ def train(
         if agent.step % cfg.target_update_interval < n_envs:
             agent.update_target()  # the step count just crossed a multiple of the interval
         # 4. log finished episodes
-        ended = finished_episodes(infos, done)
-        for (i, info), (ret, angle) in zip(ended, agent.end_episodes(ended, returns)):
-            agent.episodes += 1
-            metrics = info.get("metrics", {})
-            log = EpisodeLog(
-                step=agent.step,
-                episode=agent.episodes,
-                ret=ret,
-                collision=int(metrics.get("collision", info.get("collision", 0))),
-                length=int(lengths[i]),
-                epsilon=agent.epsilon,
-                loss=float(torch.stack(losses).mean()) if losses else math.nan,
-                q_mean=float(torch.cat(qs).mean()) if qs else math.nan,
-                metrics=metrics,
-                svo_deg=angle,
-            )
+        if done.any():
+            stats = (float(torch.stack(losses).mean()), float(torch.cat(qs).mean())) if losses else (math.nan, math.nan)
+            log_episodes(agent, infos, done, returns, lengths, stats, on_episode)
             losses, qs = [], []
-            returns[i], lengths[i] = 0.0, 0
-            if on_episode:
-                on_episode(log)
         if progress:
             progress(n_envs)
         # 5. validate, keeping the best network; checkpoint
         if validate and validation_interval and agent.step % validation_interval < n_envs:
-            _validate(agent, validate, checkpoint_path)
+            keep_if_best(agent, validate, checkpoint_path)
             last_validated = agent.step
         if checkpoint_path and checkpoint_interval and agent.step - last_checkpoint >= checkpoint_interval:
             agent.save(checkpoint_path)
             last_checkpoint = agent.step
     if validate and validation_interval and last_validated != agent.step:  # the final network, once
-        _validate(agent, validate, checkpoint_path)
+        keep_if_best(agent, validate, checkpoint_path)
     if checkpoint_path:
         agent.save(checkpoint_path)
     return agent
@@ -462,7 +458,42 @@ def as_score(score) -> tuple | None:
     return tuple(float(x) for x in score) if isinstance(score, (tuple, list)) else (float(score),)
 
 
-def _validate(agent: DQNAgent, validate: Callable[[DQNAgent], float | tuple], checkpoint_path) -> None:
+def start_training(envs: gym.vector.VectorEnv, agent: DQNAgent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reset `envs` for `agent` (seeds from its config and episode count, so a resumed run draws
+    new episodes); (observations, each env's return and length so far)."""
+    n_envs = envs.num_envs
+    obs, _ = envs.reset(seed=[agent.cfg.seed + agent.episodes * 7919 + i for i in range(n_envs)])
+    return obs, np.zeros(n_envs), np.zeros(n_envs, dtype=int)
+
+
+def log_episodes(agent: DQNAgent, infos: dict, done: np.ndarray, returns: np.ndarray, lengths: np.ndarray,
+                 stats: tuple[float, float], on_episode: OnEpisode | None) -> None:  # fmt: skip
+    """Count and log the episodes that ended this step, with the learner's `stats` (its mean loss
+    and Q of the taken actions: DQN's since the last log, PQN's of its last learning phase), and
+    zero their envs' `returns` and `lengths`."""
+    ended = finished_episodes(infos, done)
+    for (i, info), (ret, angle) in zip(ended, agent.end_episodes(ended, returns)):
+        agent.episodes += 1
+        metrics = info.get("metrics", {})
+        log = EpisodeLog(
+            step=agent.step,
+            episode=agent.episodes,
+            ret=ret,
+            collision=int(metrics.get("collision", info.get("collision", 0))),
+            length=int(lengths[i]),
+            epsilon=agent.epsilon,
+            loss=stats[0],
+            q_mean=stats[1],
+            metrics=metrics,
+            svo_deg=angle,
+        )
+        returns[i], lengths[i] = 0.0, 0
+        if on_episode:
+            on_episode(log)
+
+
+def keep_if_best(agent: DQNAgent, validate: Callable[[DQNAgent], float | tuple], checkpoint_path) -> None:
+    """Validate `agent`; a new best score saves its network as ``<name>_best.pt`` (no buffer)."""
     score = as_score(validate(agent))
     if agent.best_score is None or score > agent.best_score:
         agent.best_score = score

@@ -26,6 +26,7 @@ from hcdqn.experiment.evaluation import (
     VALIDATION_SEED_BASE,
     evaluate,
     evaluate_cell,
+    play_episodes,
     run_episode,
 )
 from hcdqn.experiment.folder import CellFolder
@@ -37,5 +38,5 @@ from hcdqn.experiment.spec import Cell, ExperimentSpec, load_spec
 __all__ = [
     "AGENT_KINDS", "AgentKind", "Cell", "CellFolder", "DEFAULT_SCENE", "EVAL_SEED_BASE", "ExperimentRunner", "ExperimentSpec",
     "VALIDATION_SEED_BASE", "agent_kind", "env_config", "evaluate", "evaluate_cell", "evaluate_run", "format_error", "load_spec",
-    "make_env", "register", "resolved_env_config", "resolved_experiment", "run_cell", "run_episode", "scene_name",
+    "make_env", "register", "resolved_env_config", "resolved_experiment", "play_episodes", "run_cell", "run_episode", "scene_name",
 ]  # fmt: skip

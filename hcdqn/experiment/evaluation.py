@@ -32,7 +32,7 @@ EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i,
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recipes, disjoint from both
 EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}
-Act = Callable[[list[int], np.ndarray], np.ndarray]  # (indices of the envs still going, their observations) -> actions
+Act = Callable[[list[int], np.ndarray], np.ndarray]  # (indices of the runs or episodes still going, their observations) -> actions
 
 
 def run_episode(env: gym.Env, policy, seed: int) -> dict:
@@ -43,6 +43,34 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict:
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         done = terminated or truncated
     return info["metrics"]
+
+
+def play_episodes(act: Act, envs: list[gym.Env], episodes: int, seed_base: int) -> list[dict]:
+    """The metrics of `episodes` greedy episodes (episode i: seed `seed_base` + i), in episode order,
+    played on `envs` in lockstep: each env takes the next episode when it finishes one, and
+    `act(episode indices, observations)` acts for the episodes still going, in one call."""
+    if episodes and not envs:
+        raise ValueError("play_episodes needs at least one env")
+    playing, obs, results = [], [], {}
+    for env in envs[:episodes]:
+        playing.append(len(playing))
+        obs.append(env.reset(seed=seed_base + playing[-1])[0])
+    slots = list(range(len(playing)))  # the envs still playing
+    following = len(playing)
+    while slots:
+        actions = act([playing[k] for k in slots], np.stack([obs[k] for k in slots]))
+        if len(actions) != len(slots):
+            raise ValueError(f"act gave {len(actions)} actions for {len(slots)} observations")
+        for k, action in zip(list(slots), actions):
+            obs[k], _, terminated, truncated, info = envs[k].step(int(action))
+            if terminated or truncated:
+                results[playing[k]] = info["metrics"]
+                if following < episodes:
+                    playing[k], following = following, following + 1
+                    obs[k] = envs[k].reset(seed=seed_base + playing[k])[0]
+                else:
+                    slots.remove(k)
+    return [results[i] for i in range(episodes)]
 
 
 class EvaluationRun:

@@ -18,11 +18,13 @@ import numpy as np
 
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, resolve_device, train
 from hcdqn.agents.dqn_svo import SvoDQNAgent, SvoDQNConfig
+from hcdqn.agents.pqn import PQNAgent, PQNConfig
+from hcdqn.agents.pqn import train as train_pqn
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
 from hcdqn.agents.rules import RULES
 from hcdqn.errors import ConfigError
 from hcdqn.experiment.configs import make_env
-from hcdqn.experiment.evaluation import VALIDATION_SEED_BASE, run_episode
+from hcdqn.experiment.evaluation import VALIDATION_SEED_BASE, play_episodes
 from hcdqn.experiment.folder import CellFolder
 from hcdqn.registration import BACKENDS
 from hcdqn.scenario import Settings, resolve_config, schema_of
@@ -33,6 +35,7 @@ if TYPE_CHECKING:
     from hcdqn.experiment.spec import Cell, ExperimentSpec
 
 SVO_KEYS = [k for k in schema_of(SvoDQNConfig) if k not in schema_of(DQNConfig)]  # dqn-svo's own (its dqn_svo table)
+VALIDATION_ENVS = 16  # highway-env validation episodes run on this many envs in lockstep (SUMO: one)
 
 
 @dataclass
@@ -191,22 +194,24 @@ class DQNKind(AgentKind):
     name, learns, sections, q_network = "dqn", True, ("dqn",), True
     agent_class: ClassVar[type[DQNAgent]] = DQNAgent
     config_class: ClassVar[type[DQNConfig]] = DQNConfig
+    trainer: ClassVar[Callable] = staticmethod(train)  # hcdqn.agents.dqn.train's signature
+    record: ClassVar[str] = "dqn"  # its config's key in run.json and in its content
 
     def config(self, spec, cell) -> DQNConfig:
         moved = next((k for k in spec.overrides(cell, "dqn") if k in SVO_KEYS), None)
-        if moved:
+        if moved and "dqn" in self.sections:
             raise ConfigError(f"dqn.{moved} is invalid; allowed: dqn_svo.{moved} (dqn-svo's own keys have their own table)")
         values = {k: v for section in self.sections for k, v in spec.overrides(cell, section).items()}
         return self.config_class.from_dict({**values, "total_steps": max(1, spec.train_steps), "seed": cell.seed})
 
     def content(self, spec, cell) -> dict:
         validation = [spec.validation_episodes, spec.validation_score, spec.validation_min_success, spec.validation_interval]
-        return {"dqn": asdict(self.config(spec, cell)), "validation": validation}
+        return {self.record: asdict(self.config(spec, cell)), "validation": validation}
 
     def train(self, job: Training):
         cell, spec, folder = job.cell, job.spec, job.folder
         cfg = self.config(spec, cell)
-        job.run_info["dqn"] = asdict(cfg)
+        job.run_info[self.record] = asdict(cfg)
         agent = self.agent_class.load(folder.checkpoint, device=job.device) if job.resume and folder.checkpoint.exists() else None
         logged = folder.logged_rows(agent.episodes) if agent is not None and agent.episodes else []
         if logged is None:
@@ -229,12 +234,16 @@ class DQNKind(AgentKind):
             cleanup.callback(envs.close)
             validate = None
             if spec.validation_episodes:
-                validation_env = SubprocessEnv(make) if sumo and cfg.num_envs == 1 else make()
-                cleanup.callback(validation_env.close)
-                validate = functools.partial(self.validate, env=validation_env, spec=spec, cell=cell)
+                if sumo:
+                    validation_envs = [SubprocessEnv(make) if cfg.num_envs == 1 else make()]
+                else:
+                    validation_envs = [make() for _ in range(min(VALIDATION_ENVS, spec.validation_episodes))]
+                for env in validation_envs:
+                    cleanup.callback(env.close)
+                validate = functools.partial(self.validate, envs=validation_envs, spec=spec, cell=cell)
             if agent is None:
                 agent = self.agent_class(envs.single_observation_space, envs.single_action_space, cfg, job.device)
-            policy = train(envs, cfg, agent=agent, on_episode=log, checkpoint_path=folder.checkpoint,
+            policy = self.trainer(envs, cfg, agent=agent, on_episode=log, checkpoint_path=folder.checkpoint,
                            checkpoint_interval=spec.checkpoint_interval, progress=job.progress, validate=validate,
                            validation_interval=spec.validation_interval)  # fmt: skip
         best = folder.evaluated_checkpoint
@@ -242,10 +251,11 @@ class DQNKind(AgentKind):
         job.run_info["best_validation_score"] = list(policy.best_score or ())
         return (self.agent_class.load(best, device=job.device) if best != folder.checkpoint else policy), log.rows
 
-    def validate(self, agent: DQNAgent, env, spec: ExperimentSpec, cell: Cell) -> tuple:
-        """Its score on the validation episodes, which take the cell's angles in turn."""
-        angles = [cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)]
-        episodes = [run_episode(env, self.at_angle(agent, a), VALIDATION_SEED_BASE + i) for i, a in enumerate(angles)]
+    def validate(self, agent: DQNAgent, envs: list, spec: ExperimentSpec, cell: Cell) -> tuple:
+        """Its score on the validation episodes, played on `envs` in lockstep; they take the cell's
+        angles in turn."""
+        angles = np.array([cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)])
+        episodes = play_episodes(lambda playing, obs: self.act(agent, obs, angles[playing]), envs, len(angles), VALIDATION_SEED_BASE)
         return spec.score(episodes, [svo_mix(m["return_ego"], m["return_ped"], a) for m, a in zip(episodes, angles)])
 
     def load(self, folder, info, observation_space=None, action_space=None):
@@ -284,6 +294,15 @@ class SvoDQNKind(DQNKind):
         return policy.at_angle(angle_deg)
 
 
+class PQNKind(DQNKind):
+    """Parallel Q-learning (``hcdqn.agents.pqn``): DQN's network, validation and checkpoints,
+    trained on ``pqn.num_envs`` envs without a replay buffer or a target network."""
+
+    name, sections, record = "pqn", ("pqn",), "pqn"
+    agent_class, config_class = PQNAgent, PQNConfig
+    trainer = staticmethod(train_pqn)
+
+
 AGENT_KINDS: dict[str, AgentKind] = {}
 
 
@@ -311,5 +330,5 @@ def agent_kind(name: str) -> AgentKind:
     return AGENT_KINDS[name]
 
 
-for kind in (DQNKind(), SvoDQNKind(), QLearningKind(), *(RuleKind(n, r) for n, r in RULES.items()), NativeKind()):
+for kind in (DQNKind(), SvoDQNKind(), PQNKind(), QLearningKind(), *(RuleKind(n, r) for n, r in RULES.items()), NativeKind()):
     register(kind)

@@ -9,8 +9,11 @@ DQN recipe (its hyperparameters, envs and epsilon schedule in absolute steps), t
 network (the deep-sets pedestrian encoder as SB3's features extractor, then an MLP 128x128, ReLU;
 SB3's DQN has no double DQN and no dueling head, so it gets a plain one) and with SB3's default
 ``MlpPolicy``. All get the same env and recipe of selection:
-every ``--check-every`` steps, greedy validation episodes (seeds 2,000,000 + i, timed) ranked by
-the experiment's ``validation_score`` (``ExperimentSpec.score``) keep the best network so far, which is then checked against
+every ``--check-every`` steps, greedy validation episodes (timed) ranked by the experiment's
+``validation_score`` (``ExperimentSpec.score``) keep the best network so far, as the experiments'
+``validation_selection`` does (paired: the network and the best one so far on the same fresh
+episodes, ``hcdqn.agents.dqn.keep_if_best``; ``--validation-selection fixed``: seeds
+2,000,000 + i every time, against the best score so far). The best network is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
 stopped as soon as the bar can no longer be met).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
@@ -34,10 +37,9 @@ from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
 from hcdqn.agents.pedestrian_encoders import PedestrianSetEncoder
 from hcdqn.agents.pqn import PQNConfig
 from hcdqn.agents.pqn import train as train_pqn
-from hcdqn.experiment import (
-    EVAL_SEED_BASE, VALIDATION_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, play_episodes,
-)  # fmt: skip
-from hcdqn.experiment.evaluation import EPISODE_SEED_BASES
+from hcdqn.experiment import EVAL_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, play_episodes
+from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, validation_seed_base
+from hcdqn.experiment.spec import VALIDATION_SELECTIONS
 from hcdqn.experiment.kinds import VALIDATION_ENVS
 from hcdqn.registration import BACKENDS
 from hcdqn.cli import key_values
@@ -68,6 +70,7 @@ class Run:
     def __init__(self, name: str, env_id: str, config: dict, episodes: int) -> None:
         self.name, self.env_id, self.config, self.episodes = name, env_id, config, episodes
         self.clock, self.best_score, self.best_policy = Clock(), None, None
+        self.validations = 0
         self.checks: list[tuple] = []  # (step, seconds, collision rate, success, episodes)
         self.reached: tuple[int, float] | None = None
         self.sumo = BACKENDS[env_id] == "sumo"
@@ -79,18 +82,30 @@ class Run:
         for env in self.validation_envs:
             env.close()
 
-    def validate_and_check(self, step: int, policy, snapshot) -> None:
+    def validate(self, policy, episode_set: int) -> tuple[tuple, str]:
+        """`policy`'s validation score on episode set `episode_set`, and its figures as text."""
         envs = [make_env(self.env_id, self.config)] if self.sumo else self.validation_envs
+        seed_base = validation_seed_base(episode_set, SPEC.validation_episodes)
         try:
-            episodes = play_episodes(lambda _, obs: policy.act(obs), envs, SPEC.validation_episodes, VALIDATION_SEED_BASE)
+            episodes = play_episodes(lambda _, obs: policy.act(obs), envs, SPEC.validation_episodes, seed_base)
         finally:
             if self.sumo:
                 envs[0].close()
-        score = SPEC.score(episodes, [m["return"] for m in episodes])
-        validation = (f"validation {np.mean([m['collision'] for m in episodes]):4.0%} collisions "
-                      f"{np.mean([m['success'] for m in episodes]):4.0%} success return {np.mean([m['return'] for m in episodes]):6.2f}")  # fmt: skip
+        text = (f"{np.mean([m['collision'] for m in episodes]):4.0%} collisions {np.mean([m['success'] for m in episodes]):4.0%} "
+                f"success return {np.mean([m['return'] for m in episodes]):6.2f}")  # fmt: skip
+        return SPEC.score(episodes, [m["return"] for m in episodes]), text
+
+    def validate_and_check(self, step: int, policy, snapshot) -> None:
+        paired = SPEC.validation_selection == "paired"
+        episode_set = self.validations if paired else 0
+        self.validations += 1
+        score, validation = self.validate(policy, episode_set)
+        if paired and self.best_policy is not None:
+            self.best_score, best = self.validate(self.best_policy, episode_set)
+            validation += f"; best so far {best}"
         if self.best_score is None or score > self.best_score:
             self.best_score, self.best_policy = score, snapshot()
+        validation = f"validation {validation}"
         seconds = self.clock.elapsed()
         checked = time.perf_counter()
         results = self.check(self.best_policy)
@@ -132,12 +147,12 @@ def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: in
     cfg = config_class.from_dict({**overrides, "total_steps": budget, "seed": seed})
     envs = make_vector_env([lambda: make_env(env_id, config)] * cfg.num_envs, asynchronous=BACKENDS[env_id] == "sumo")
 
-    def validate(agent: DQNAgent) -> float:
+    def validate(agent: DQNAgent, episode_set: int) -> tuple:  # the run selects; the trainer's own best is unused
         run.validate_and_check(agent.step, agent, lambda: GreedyQ(copy.deepcopy(agent.q)))
         return run.best_score
 
     try:
-        trainer(envs, cfg, validate=validate, validation_interval=check_every)
+        trainer(envs, cfg, validate=validate, validation_interval=check_every, paired_validation=False)
     except BarReached:
         pass
     finally:
@@ -256,6 +271,7 @@ def main() -> None:
     parser.add_argument("--limit", type=float, default=5.0, help="SB3's time limit, in multiples of hcdqn's time")
     parser.add_argument("--recipe", default=None, metavar="KEY=VALUE,...", help="hcdqn's agent: keys over its default recipe (a candidate)")
     parser.add_argument("--validation-episodes", type=int, default=SPEC.validation_episodes, help="at least 1")
+    parser.add_argument("--validation-selection", default=SPEC.validation_selection, choices=VALIDATION_SELECTIONS)
     parser.add_argument("--hcdqn-only", action="store_true", help="no SB3 runs: hcdqn's time and steps to the bar (recipe searches)")
     parser.add_argument("--episode-seeds", default="evaluation", choices=tuple(EPISODE_SEED_BASES),
                         help="the bar's episodes: the evaluation seeds, or validation (3,000,000 + i) to choose a recipe")  # fmt: skip
@@ -265,7 +281,7 @@ def main() -> None:
     if not args.hcdqn_only:
         require("stable_baselines3", "bench")  # before hcdqn's run, which takes minutes
     torch.set_num_threads(1)
-    SPEC = ExperimentSpec(validation_episodes=args.validation_episodes)
+    SPEC = ExperimentSpec(validation_episodes=args.validation_episodes, validation_selection=args.validation_selection)
     BAR_SEED_BASE = EPISODE_SEED_BASES[args.episode_seeds]
     recipe = key_values(args.recipe, "--recipe")
     (PQNConfig if args.agent == "pqn" else DQNConfig).from_dict(recipe)  # a bad key or value: one line, before any run

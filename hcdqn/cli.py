@@ -117,6 +117,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", "--scenario", default=None, help="a scene to evaluate in (a name in scenarios/ or a TOML path), its keys over the run's "
                    "(default: the run's training scene)")  # fmt: skip
 
+    p = sub.add_parser("benchmark", help="any policy on a named suite of scenes: an hcdqn cell, an SB3 .zip, TorchScript, module:callable")
+    p.add_argument("policy", help="an hcdqn cell folder, an SB3 model .zip, a TorchScript file (.pt, .ts), module:callable or rule:NAME")
+    p.add_argument("--out", required=True, help="results folder (a rerun into it skips the env-scene pairs it holds)")
+    p.add_argument("--suite", default="suite-v1", help="the suite: suite-v1 (every crossing scene on every env it runs on)")
+    p.add_argument("--envs", default=None, help="only these envs of the suite, comma-separated (default: all)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per env and scene (default: the suite's, 500)")
+    p.add_argument("--name", default=None, help="the policy's name in the results (default: from POLICY)")
+    p.add_argument("--seed", type=int, default=0, help="the policy's training seed, for results across seeds (default: 0)")
+    p.add_argument("--sb3-class", default=None, help="the SB3 algorithm of a .zip, e.g. PPO (default: found from the zip)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes, one env-scene pair each at a time")
+
     p = sub.add_parser("plot", help="write the figures of a results folder to RESULTS/plots")
     p.add_argument("results", help="a results folder")
 
@@ -261,6 +272,16 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_benchmark(args) -> int:
+    from hcdqn.experiment.benchmark import run_benchmark
+
+    envs = [e.strip() for e in args.envs.split(",") if e.strip()] if args.envs else None
+    summary = run_benchmark(args.policy, args.out, args.suite, envs, args.episodes, args.name, args.seed, args.sb3_class,
+                            args.workers, command=COMMAND)  # fmt: skip
+    print_summary(summary)
+    return 0
+
+
 def cmd_report(args) -> int:
     from hcdqn.report import report
 
@@ -297,6 +318,7 @@ def cmd_demo(args) -> int:
         train_steps=args.steps,
         eval_episodes=args.episodes,
         validation_episodes=30,  # the validation of its published table
+        validation_selection="fixed",
     )
     print(f"hcdqn demo: {spec.description}; {args.steps} training steps per DQN, {args.episodes} evaluation episodes")
     args.engine, args.retries, args.resume, args.ray_address, args.no_plots, args.device = "local", 1, False, None, False, "cpu"
@@ -334,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.command == "train" and len(spec.expand()) != 1:
                 raise ConfigError("train runs one agent, SVO angle, seed and env; allowed: use compare for more")
             return _run(spec, args)
-        commands = {"run": cmd_run, "evaluate": cmd_evaluate, "plot": cmd_plot, "report": cmd_report, "demo": cmd_demo}
+        commands = {"run": cmd_run, "evaluate": cmd_evaluate, "benchmark": cmd_benchmark, "plot": cmd_plot, "report": cmd_report,
+                    "demo": cmd_demo}  # fmt: skip
         return commands[args.command](args)
     except (ConfigError, MissingExtraError) as exc:
         print(f"hcdqn: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)

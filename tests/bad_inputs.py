@@ -39,6 +39,11 @@ def evaluate_case(cid: str, cell: str, flags: list[str], expected: str):
     return (cid, "cli", (["evaluate", "{run}/cells/" + cell, "--env", "crosswalk-v0", "--out", "{d}/ev", *flags], {}), expected)
 
 
+def benchmark_case(cid: str, policy: str, flags: list[str], expected: str, files: dict | None = None):
+    args = ["benchmark", policy, "--envs", "crosswalk-v0", "--episodes", "1", "--out", "{d}/bench", *flags]
+    return (cid, "cli", (args, files or {}), expected)
+
+
 DQN_CELL = "{cell:crosswalk-v0__dqn__svo45__seed0}"  # a cell folder of {run}, found by its name without the hash
 Q_CELL = "{cell:crosswalk-v0__qlearning__svo45__seed0}"
 
@@ -166,6 +171,21 @@ CASES = [
     spec_case("spec-sumo-net-not-a-net", 'envs = ["sumo-crosswalk-v0"]\nagents = ["yield"]\n[scene.sumo]\nnet = "{d}/plain.xml"\n',
               "has no road network", BAD_NET),  # fmt: skip
     # -- saved runs, checkpoints and cell folders (``{run}`` holds dqn, qlearning and yield cells)
+    benchmark_case("benchmark-policy-missing", "{d}/nowhere.zip", [], "POLICY '{d}/nowhere.zip': no such file or folder; allowed: an hcdqn cell folder"),
+    benchmark_case("benchmark-policy-unknown-form", "{d}/plain.toml", [], "POLICY '{d}/plain.toml': unknown form (.toml)"),
+    benchmark_case("benchmark-folder-without-run-json", "{d}/old", [], "POLICY {d}/old: a folder without run.json"),
+    benchmark_case("benchmark-rule-unknown", "rule:brake", [], "POLICY rule:brake is invalid; allowed: rule:constant, rule:ttc, rule:yield"),
+    benchmark_case("benchmark-zip-not-sb3", "{d}/m.zip", [], "POLICY {d}/m.zip: not a stable-baselines3 model (BadZipFile)", {"m.zip": b"PK not a zip"}),
+    benchmark_case("benchmark-torchscript-garbage", "{d}/m.pt", [], "POLICY {d}/m.pt: not a TorchScript file", {"m.pt": b"\x80garbage"}),
+    benchmark_case("benchmark-callable-no-module", "no_such_module_xyz:act", [], "module 'no_such_module_xyz' cannot be imported"),
+    benchmark_case("benchmark-callable-missing", "json:no_such_function", [], "json has no callable 'no_such_function'"),
+    benchmark_case("benchmark-callable-raises", "json:dumps", [], "policy json:dumps: raised TypeError on observations of shape (2, 40)"),
+    benchmark_case("benchmark-callable-action-out-of-range", "builtins:len", [], "policy builtins:len: action 40 is out of range; allowed: 0 to 5"),
+    benchmark_case("benchmark-suite-unknown", "rule:yield", ["--suite", "suite-v9"], "--suite = 'suite-v9' is invalid; allowed: one of suite-v1"),
+    benchmark_case("benchmark-envs-unknown", "rule:yield", ["--envs", "crosswalk-v1"], "--envs 'crosswalk-v1' is not in suite-v1; allowed: crosswalk-v0"),
+    benchmark_case("benchmark-episodes-zero", "rule:yield", ["--episodes", "0"], "--episodes = 0 is invalid; allowed: an integer >= 1"),
+    benchmark_case("benchmark-workers-zero", "rule:yield", ["--workers", "0"], "--workers = 0 is invalid; allowed: an integer >= 1"),
+    benchmark_case("benchmark-into-older-csvs", "rule:yield", ["--out", "{d}/old"], "holds episodes.csv of an older hcdqn"),
     evaluate_case("evaluate-episodes-zero", DQN_CELL, ["--episodes", "0"], "--episodes = 0 is invalid; allowed: an integer >= 1"),
     evaluate_case("evaluate-episodes-negative", DQN_CELL, ["--episodes=-1"], "--episodes = -1 is invalid"),
     evaluate_case("evaluate-out-empty", DQN_CELL, ["--out", ""], "--out = '' is invalid"),

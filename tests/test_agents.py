@@ -402,10 +402,11 @@ def test_auto_device_and_validation_once_per_interval():
     calls = []
     cfg = DQNConfig(total_steps=1000, learning_starts=100, hidden_sizes=(8,), **FLAT)
     agent = DQNAgent(Chain().observation_space, Chain().action_space, cfg, device="auto")
-    agent = train(make_vector_env([Chain]), cfg, agent, validate=lambda a: calls.append(a.step) or 0.0, validation_interval=500)
+    agent = train(make_vector_env([Chain]), cfg, agent, validate=lambda a, n: calls.append((a.step, n)) or 0.0, validation_interval=500)
     expected = "cuda" if torch.cuda.is_available() else "cpu"
     assert agent.device.type == agent.buffer.device.type == next(agent.q.parameters()).device.type == expected
-    assert calls == [500, 1000]  # the final network is not validated a second time
+    # episode set 1 plays the network and the best one so far; the final network is not validated again
+    assert calls == [(500, 0), (1000, 1), (1000, 1)] and agent.validations == 2
 
 
 def test_validation_keeps_the_best_score_compared_element_by_element(tmp_path):
@@ -413,16 +414,41 @@ def test_validation_keeps_the_best_score_compared_element_by_element(tmp_path):
     seen = []
     cfg = DQNConfig(total_steps=2000, learning_starts=100, hidden_sizes=(8,), **FLAT)
 
-    def validate(agent):
-        seen.append(agent.step)
+    def validate(agent, episode_set):
+        seen.append((agent.step, episode_set))
         return next(scores)
 
-    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt", validate=validate, validation_interval=500)
-    assert seen == [500, 1000, 1500, 2000] and agent.best_score == (1.0, 0.0, 2.5)
+    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=tmp_path / "a.pt", validate=validate, validation_interval=500,
+                  paired_validation=False)  # fmt: skip
+    assert seen == [(500, 0), (1000, 0), (1500, 0), (2000, 0)] and agent.best_score == (1.0, 0.0, 2.5)
     assert best_checkpoint(tmp_path / "a.pt").name == "a_best.pt"
     best, last = (torch.load(tmp_path / name, weights_only=False) for name in ("a_best.pt", "a.pt"))
     assert best["step"] == 2000 and best["buffer"] is None and last["buffer"]["size"] == 2000  # the resumable one has the buffer
     assert DQNAgent.load(tmp_path / "a_best.pt").step == 2000
+
+
+def fingerprint(net: torch.nn.Module) -> float:
+    return float(sum(p.detach().double().sum() for p in net.parameters()))
+
+
+@pytest.mark.parametrize("paired", [True, False])
+def test_paired_validation_replaces_a_network_that_was_lucky_on_its_episodes(tmp_path, paired):
+    # the network of step 500 scores 5 on episode set 0 and 1 on every other; those of later steps
+    # score 3 everywhere: paired, step 1000's replaces it; fixed (set 0 every time), it stays best
+    born: dict[float, int] = {}  # a network's fingerprint -> the step it was validated first at
+
+    def validate(agent, episode_set):
+        step = born.setdefault(fingerprint(agent.q), agent.step)
+        return (5.0 if episode_set == 0 else 1.0) if step == 500 else 3.0
+
+    cfg = DQNConfig(total_steps=2000, learning_starts=100, hidden_sizes=(8,), **FLAT)
+    path = tmp_path / "a.pt"
+    agent = train(make_vector_env([Chain]), cfg, checkpoint_path=path, validate=validate, validation_interval=500, paired_validation=paired)
+    best = DQNAgent.load(best_checkpoint(path))
+    assert best.step == (1000 if paired else 500) and agent.best_score == ((3.0,) if paired else (5.0,))
+    assert fingerprint(agent.best_q) == fingerprint(best.q) != fingerprint(agent.q)
+    resumed = DQNAgent.load(path)  # the checkpoint keeps the best network and the episode sets used
+    assert fingerprint(resumed.best_q) == fingerprint(best.q) and resumed.validations == agent.validations == 4
     assert as_score(None) is None and as_score(3) == (3.0,) and as_score([1, 2]) == (1.0, 2.0)
 
 

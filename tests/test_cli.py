@@ -167,6 +167,19 @@ def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_retu
     assert score(ExperimentSpec(), [1, 1, 1, 0], [0, 0, 0, 1], 5.0) == (5.0,)  # the default: the mean return
     with pytest.raises(Exception, match="validation_score = 'bar' is invalid; allowed: one of 'return', 'safety'"):
         ExperimentSpec(validation_score="bar")
+    with pytest.raises(Exception, match="validation_selection = 'best' is invalid; allowed: one of 'paired', 'fixed'"):
+        ExperimentSpec(validation_selection="best")
+
+
+def test_paired_validation_is_part_of_a_cells_content_and_fixed_keeps_the_content_it_had():
+    from hcdqn.experiment import ExperimentSpec, agent_kind
+
+    def validation(**changes):
+        spec = ExperimentSpec(agents=["dqn"], **changes).validate()
+        return agent_kind("dqn").content(spec, spec.expand()[0])["validation"]
+
+    assert validation(validation_selection="fixed") == [100, "return", 0.95, 10_000]  # as before paired selection
+    assert validation() == [100, "return", 0.95, 10_000, "paired"]
 
 
 def test_the_old_scenario_spellings_still_work_with_one_warning_each(tmp_path, capsys, monkeypatch):

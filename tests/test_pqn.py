@@ -78,9 +78,11 @@ def test_a_learning_phase_is_adam_on_the_squared_error_to_the_lambda_returns():
 
 def test_validation_counts_every_learning_phase_and_ends_on_the_last():
     seen = []
-    train(make_vector_env([Chain] * 4), chain_config(total_steps=128), validate=lambda a: seen.append(a.updates) or 0.0,
+    train(make_vector_env([Chain] * 4), chain_config(total_steps=128), validate=lambda a, n: seen.append((a.updates, n)) or 0.0,
           validation_interval=64)  # fmt: skip
-    assert seen == [0, 8, 16]  # at steps 64 and 128 (the ends of rollouts, before their updates), then the final network
+    # at steps 64 and 128 (the ends of rollouts, before their updates), then the final network; from
+    # the second on, each plays the network and the best one so far on the same episode set
+    assert seen == [(0, 0), (8, 1), (8, 1), (16, 2), (16, 2)]
 
 
 def test_pqn_learns_a_short_chain_without_a_buffer_or_a_target():

@@ -41,7 +41,7 @@ from torch import nn
 
 from hcdqn.agents.pedestrian_encoders import ENCODERS, PedestrianSetEncoder, SetQNetwork
 from hcdqn.agents.replay import Batch, NStepWindow, ReplayBuffer
-from hcdqn.agents.training import EpisodeLog, OnEpisode, linear_epsilon
+from hcdqn.agents.training import EpisodeLog, OnEpisode, Validate, linear_epsilon
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, schema_of, setting
 from hcdqn.subprocess_env import info_of
@@ -189,7 +189,9 @@ class DQNAgent:
         self.step = 0  # env steps so far
         self.updates = 0
         self.episodes = 0
-        self.best_score: tuple | None = None  # the best validation score so far
+        self.best_score: tuple | None = None  # the best network's score at its last validation
+        self.best_q: nn.Module | None = None  # the best-validated network so far (a copy)
+        self.validations = 0  # validations so far: the next one's episodes (``keep_if_best``)
 
     @property
     def epsilon(self) -> float:
@@ -254,6 +256,12 @@ class DQNAgent:
     def update_target(self) -> None:
         self.target.load_state_dict(self.q.state_dict())
 
+    def acting_with(self, q: nn.Module) -> DQNAgent:
+        """This agent acting with the network `q` instead of its own (a shallow copy, to validate it)."""
+        other = copy.copy(self)
+        other.q = q
+        return other
+
     # -- checkpoints ---------------------------------------------------------
     def save(self, path: str | Path, include_buffer: bool = True) -> None:
         """Write a checkpoint atomically (temporary file, then rename); with the replay buffer,
@@ -272,6 +280,8 @@ class DQNAgent:
             "episodes": self.episodes,
             "epsilon": self.epsilon,
             "best_score": self.best_score,
+            "best_q": self.best_q.state_dict() if self.best_q is not None else None,
+            "validations": self.validations,
             "rng": self.rng.bit_generator.state,
             "buffer": self.buffer.state_dict() if include_buffer and self.buffer is not None else None,  # with its generator's state
         }
@@ -336,6 +346,10 @@ class DQNAgent:
             agent.optimizer.load_state_dict(state["optimizer"])
         agent.step, agent.updates, agent.episodes = state["step"], state["updates"], state["episodes"]
         agent.best_score = as_score(state["best_score"])
+        if state.get("best_q") is not None:  # absent from checkpoints of versions before paired validation
+            agent.best_q = copy.deepcopy(agent.q)
+            agent.best_q.load_state_dict(state["best_q"])
+        agent.validations = state.get("validations", 0)
         agent.rng.bit_generator.state = state["rng"]
         if state["buffer"] is not None:
             agent.buffer.load_state_dict(state["buffer"])
@@ -381,8 +395,9 @@ def train(
     checkpoint_path: str | Path | None = None,
     checkpoint_interval: int = 0,
     progress: Callable[[int], None] | None = None,
-    validate: Callable[[DQNAgent], float | tuple] | None = None,
+    validate: Validate | None = None,
     validation_interval: int = 0,
+    paired_validation: bool = True,
 ) -> DQNAgent:
     """Train on a vector env created with ``autoreset_mode=SAME_STEP``. Pass `agent` to resume.
 
@@ -390,7 +405,8 @@ def train(
     `checkpoint_interval` env steps (0: only at the end), to resume from. With `validate` (greedy
     episodes on seeds the final evaluation does not use, returning a score: a number such as the
     mean return, or a tuple compared element by element) and `validation_interval`, the
-    best-scoring network so far is saved next to the checkpoint as ``<name>_best.pt``
+    best-scoring network so far (``keep_if_best``; `paired_validation`: ranked against the best
+    one on fresh episodes each time) is saved next to the checkpoint as ``<name>_best.pt``
     (``best_checkpoint`` finds it), without the buffer."""
     if agent is None:
         agent = DQNAgent(envs.single_observation_space, envs.single_action_space, cfg)
@@ -432,13 +448,13 @@ def train(
             progress(n_envs)
         # 5. validate, keeping the best network; checkpoint
         if validate and validation_interval and agent.step % validation_interval < n_envs:
-            keep_if_best(agent, validate, checkpoint_path)
+            keep_if_best(agent, validate, checkpoint_path, paired_validation)
             last_validated = agent.step
         if checkpoint_path and checkpoint_interval and agent.step - last_checkpoint >= checkpoint_interval:
             agent.save(checkpoint_path)
             last_checkpoint = agent.step
     if validate and validation_interval and last_validated != agent.step:  # the final network, once
-        keep_if_best(agent, validate, checkpoint_path)
+        keep_if_best(agent, validate, checkpoint_path, paired_validation)
     if checkpoint_path:
         agent.save(checkpoint_path)
     return agent
@@ -492,11 +508,19 @@ def log_episodes(agent: DQNAgent, infos: dict, done: np.ndarray, returns: np.nda
             on_episode(log)
 
 
-def keep_if_best(agent: DQNAgent, validate: Callable[[DQNAgent], float | tuple], checkpoint_path) -> None:
-    """Validate `agent`; a new best score saves its network as ``<name>_best.pt`` (no buffer)."""
-    score = as_score(validate(agent))
+def keep_if_best(agent: DQNAgent, validate: Validate, checkpoint_path, paired: bool = True) -> None:
+    """Validate `agent` and keep the better of its network and the best one so far; a new best is
+    saved as ``<name>_best.pt`` (no buffer).
+
+    Paired (the default): both networks play the same episodes, fresh for each validation
+    (``validate(agent, agent.validations)``), so a network that was lucky on one set of episodes
+    does not stay best. Not paired: the same episodes every time, against the best score so far."""
+    score = as_score(validate(agent, agent.validations if paired else 0))
+    if paired and agent.best_q is not None:
+        agent.best_score = as_score(validate(agent.acting_with(agent.best_q), agent.validations))
+    agent.validations += 1
     if agent.best_score is None or score > agent.best_score:
-        agent.best_score = score
+        agent.best_score, agent.best_q = score, copy.deepcopy(agent.q)
         if checkpoint_path:
             path = Path(checkpoint_path)
             agent.save(path.with_name(path.stem + "_best" + path.suffix), include_buffer=False)

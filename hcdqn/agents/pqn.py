@@ -33,7 +33,7 @@ from torch import nn
 
 from hcdqn.agents.dqn import ACTIVATIONS, BIG, DQNAgent, keep_if_best, log_episodes, start_training, true_next_obs
 from hcdqn.agents.pedestrian_encoders import ENCODERS
-from hcdqn.agents.training import OnEpisode
+from hcdqn.agents.training import OnEpisode, Validate
 from hcdqn.errors import ConfigError
 from hcdqn.scenario import Settings, setting
 
@@ -148,8 +148,9 @@ def train(
     checkpoint_path: str | Path | None = None,
     checkpoint_interval: int = 0,
     progress: Callable[[int], None] | None = None,
-    validate: Callable[[DQNAgent], float | tuple] | None = None,
+    validate: Validate | None = None,
     validation_interval: int = 0,
+    paired_validation: bool = True,
 ) -> PQNAgent:
     """Train on a vector env created with ``autoreset_mode=SAME_STEP``; the arguments are
     ``hcdqn.agents.dqn.train``'s. It runs whole rollouts, so it may run past ``total_steps`` by up
@@ -177,7 +178,7 @@ def train(
             if progress:
                 progress(n_envs)
             if validate and validation_interval and agent.step % validation_interval < n_envs:
-                keep_if_best(agent, validate, checkpoint_path)
+                keep_if_best(agent, validate, checkpoint_path, paired_validation)
                 validated_at = agent.updates
         # 2-3. lambda-returns and the updates
         stats = agent.learn(rollout)
@@ -186,7 +187,7 @@ def train(
             agent.save(checkpoint_path)
             last_checkpoint = agent.step
     if validate and validation_interval and validated_at != agent.updates:  # the final network, once
-        keep_if_best(agent, validate, checkpoint_path)
+        keep_if_best(agent, validate, checkpoint_path, paired_validation)
     if checkpoint_path:
         agent.save(checkpoint_path)
     return agent

@@ -1,10 +1,11 @@
 """What every trainer shares: the log of a finished training episode, which its
-``on_episode`` callback receives, and the linear exploration schedule."""
+``on_episode`` callback receives, the validation callback's type and the linear exploration schedule."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
@@ -22,6 +23,9 @@ class EpisodeLog:
 
 
 OnEpisode = Callable[[EpisodeLog], None]
+# validate(agent, episode set): the agent's greedy score on validation episodes, a number or a tuple
+# compared element by element; episode set n names the episodes (the same n: the same episodes)
+Validate = Callable[[Any, int], "float | tuple"]
 
 
 def linear_epsilon(start: float, end: float, fraction: float, total_steps: int, step: int) -> float:

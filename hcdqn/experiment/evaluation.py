@@ -32,6 +32,12 @@ EVAL_SEED_BASE = 1_000_000  # evaluation episode i uses seed EVAL_SEED_BASE + i,
 VALIDATION_SEED_BASE = 2_000_000  # DQN validation episodes (best-checkpoint selection), disjoint from evaluation
 RECIPE_SEED_BASE = 3_000_000  # episode_seeds = "validation": for choosing recipes, disjoint from both
 EPISODE_SEED_BASES = {"evaluation": EVAL_SEED_BASE, "validation": RECIPE_SEED_BASE}
+
+
+def validation_seed_base(episode_set: int, episodes: int) -> int:
+    """The first seed of validation episode set `episode_set` of `episodes` episodes: consecutive
+    sets, within the validation seeds (they repeat after about a million episodes)."""
+    return VALIDATION_SEED_BASE + episode_set * episodes % (RECIPE_SEED_BASE - VALIDATION_SEED_BASE - episodes + 1)
 Act = Callable[[list[int], np.ndarray], np.ndarray]  # (indices of the runs or episodes still going, their observations) -> actions
 
 

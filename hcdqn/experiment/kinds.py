@@ -24,7 +24,7 @@ from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearni
 from hcdqn.agents.rules import RULES
 from hcdqn.errors import ConfigError
 from hcdqn.experiment.configs import make_env
-from hcdqn.experiment.evaluation import VALIDATION_SEED_BASE, play_episodes
+from hcdqn.experiment.evaluation import play_episodes, validation_seed_base
 from hcdqn.experiment.folder import CellFolder
 from hcdqn.registration import BACKENDS
 from hcdqn.scenario import Settings, resolve_config, schema_of
@@ -206,6 +206,8 @@ class DQNKind(AgentKind):
 
     def content(self, spec, cell) -> dict:
         validation = [spec.validation_episodes, spec.validation_score, spec.validation_min_success, spec.validation_interval]
+        if spec.validation_selection != "fixed":  # fixed, the rule before paired selection, keeps its cells' content
+            validation.append(spec.validation_selection)
         return {self.record: asdict(self.config(spec, cell)), "validation": validation}
 
     def train(self, job: Training):
@@ -245,17 +247,19 @@ class DQNKind(AgentKind):
                 agent = self.agent_class(envs.single_observation_space, envs.single_action_space, cfg, job.device)
             policy = self.trainer(envs, cfg, agent=agent, on_episode=log, checkpoint_path=folder.checkpoint,
                            checkpoint_interval=spec.checkpoint_interval, progress=job.progress, validate=validate,
-                           validation_interval=spec.validation_interval)  # fmt: skip
+                           validation_interval=spec.validation_interval,
+                           paired_validation=spec.validation_selection == "paired")  # fmt: skip
         best = folder.evaluated_checkpoint
         job.run_info["evaluated_checkpoint"] = best.name
         job.run_info["best_validation_score"] = list(policy.best_score or ())
         return (self.agent_class.load(best, device=job.device) if best != folder.checkpoint else policy), log.rows
 
-    def validate(self, agent: DQNAgent, envs: list, spec: ExperimentSpec, cell: Cell) -> tuple:
-        """Its score on the validation episodes, played on `envs` in lockstep; they take the cell's
-        angles in turn."""
+    def validate(self, agent: DQNAgent, episode_set: int, envs: list, spec: ExperimentSpec, cell: Cell) -> tuple:
+        """Its score on validation episode set `episode_set`, played on `envs` in lockstep; the
+        episodes take the cell's angles in turn."""
         angles = np.array([cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)])
-        episodes = play_episodes(lambda playing, obs: self.act(agent, obs, angles[playing]), envs, len(angles), VALIDATION_SEED_BASE)
+        seed_base = validation_seed_base(episode_set, len(angles))
+        episodes = play_episodes(lambda playing, obs: self.act(agent, obs, angles[playing]), envs, len(angles), seed_base)
         return spec.score(episodes, [svo_mix(m["return_ego"], m["return_ped"], a) for m, a in zip(episodes, angles)])
 
     def load(self, folder, info, observation_space=None, action_space=None):

@@ -38,6 +38,7 @@ from hcdqn.store import content_key
 MAX_SEED = 2**32 - 1  # numpy's legacy seeding stops there
 VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+=-]*")
 VALIDATION_SCORES = ("return", "safety")
+VALIDATION_SELECTIONS = ("paired", "fixed")
 DEPRECATED_KEYS = {"scenario": "scene", "train_scenario": "train_scene", "eval_scenarios": "eval_scenes"}
 # the keys an experiment sets itself, and where a spec sets them instead
 SET_BY_SPEC = {"total_steps": "train_steps", "seed": "seeds", "validation_interval": "validation_interval",
@@ -116,6 +117,8 @@ class ExperimentSpec(Settings):
     validation_score: str = setting("return", "str", choices=VALIDATION_SCORES,
                                     help="DQN: how validations rank networks: the mean return, or safety: success >= validation_min_success first, then the fewest collisions, then the mean return")  # fmt: skip
     validation_min_success: float = setting(0.95, "float", 0.0, 1.0, help="validation_score = safety: the success rate a network must reach first")
+    validation_selection: str = setting("paired", "str", choices=VALIDATION_SELECTIONS,
+                                        help="DQN: paired: each validation plays the network and the best one so far on the same fresh episodes; fixed: the same episodes every time, against the best score so far")  # fmt: skip
     checkpoint_interval: int = setting(10_000, "int", 1, help="DQN: env steps between checkpoints (with the replay buffer, for --resume)")
     episode_seeds: str = setting("evaluation", "str", choices=tuple(EPISODE_SEED_BASES),
                                  help="validation: evaluate on seeds 3,000,000 + i, to choose a recipe without the evaluation seeds")  # fmt: skip

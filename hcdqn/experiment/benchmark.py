@@ -1,0 +1,169 @@
+"""``hcdqn benchmark POLICY``: any policy on a named, versioned suite of scenes, into a results folder.
+
+A suite lists (env, scene) pairs, the episodes of each (evaluation seeds 1,000,000 + i, the
+same for every policy) and the SVO angle of the ``return`` column. A policy sees each scene with
+its own observation and action sections (an hcdqn cell's; the env's defaults otherwise). Each
+pair's episodes are one evaluation of the store, committed when the pair finishes: a kill keeps
+the pairs done, and a rerun into the same folder skips them (they are the same by content: the
+policy's files, its name and seed, the suite, the env, the scene and the episodes).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+from dataclasses import asdict, dataclass
+
+import pandas as pd
+import torch
+
+from hcdqn.errors import ConfigError
+from hcdqn.experiment.configs import (
+    env_config,
+    make_env,
+    resolved_env_config,
+    scene_identity,
+    with_scene,
+)
+from hcdqn.experiment.evaluation import EVAL_SEED_BASE, play_episodes, with_source
+from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
+from hcdqn.registration import BACKENDS
+from hcdqn.results import ensure_writable
+from hcdqn.store import ResultsStore, content_key
+from hcdqn.svo import svo_mix
+
+CROSSWALK_SCENES = ("default", "crowd", "runners", "distracted", "near_crosswalk", "far_crosswalk", "jaywalkers", "oncoming")
+INTERSECTION_SCENES = ("route_straight", "route_left", "route_right", "route_straight_traffic", "route_left_traffic",
+                       "route_right_traffic", "crowd", "runners", "distracted")  # fmt: skip
+LOCKSTEP_ENVS = 16  # highway-env episodes played at once, the policy acting for all in one call (SUMO: one)
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str  # with its version: a changed suite is a new name
+    pairs: tuple[tuple[str, str], ...]  # (env id, scene)
+    episodes: int = 500
+    svo_deg: float = 45.0  # the angle of the rows' return (collisions and success do not depend on it)
+    seed_base: int = EVAL_SEED_BASE
+
+
+SUITES = {
+    "suite-v1": Suite("suite-v1", tuple(
+        [(env, scene) for env in ("crosswalk-v0", "sumo-crosswalk-v0") for scene in CROSSWALK_SCENES]
+        + [("sumo-intersection-v0", scene) for scene in INTERSECTION_SCENES]
+    )),
+}  # fmt: skip
+
+
+def suite_named(name: str) -> Suite:
+    if name not in SUITES:
+        raise ConfigError(f"--suite = {name!r} is invalid; allowed: one of {', '.join(SUITES)}")
+    return SUITES[name]
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One (env, scene) of a suite for one policy: everything a worker needs to play it."""
+
+    policy: str  # POLICY as given
+    name: str | None
+    sb3_class: str | None
+    env_id: str
+    scene: str
+    episodes: int
+    seed_base: int
+    svo_deg: float
+
+
+def pair_config(policy: BenchmarkPolicy, pair: Pair) -> dict:
+    """The env config of `pair` for `policy`: its sections, the scene's keys over them, the angle."""
+    return env_config(pair.env_id, with_scene(policy.sections, pair.scene, pair.env_id), pair.svo_deg)
+
+
+def play_pair(pair: Pair) -> list[dict]:
+    """The metrics of `pair`'s episodes (a worker's job: the policy is loaded here)."""
+    torch.set_num_threads(1)
+    policy = load_policy(pair.policy, pair.name, pair.sb3_class, pair.svo_deg)
+    config = pair_config(policy, pair)
+    actor = policy.actor(resolved_env_config(pair.env_id, config))
+    n_envs = 1 if BACKENDS[pair.env_id] == "sumo" else min(LOCKSTEP_ENVS, pair.episodes)  # one libsumo simulation per process
+    envs = [make_env(pair.env_id, config) for _ in range(n_envs)]
+    try:
+        return play_episodes(lambda _, obs: actor(obs), envs, pair.episodes, pair.seed_base)
+    finally:
+        for env in envs:
+            env.close()
+
+
+def run_benchmark(
+    policy_text: str, out, suite_name: str = "suite-v1", envs: list[str] | None = None, episodes: int | None = None,
+    name: str | None = None, seed: int = 0, sb3_class: str | None = None, workers: int = 1, command: list[str] | None = None,
+    progress=print,
+) -> pd.DataFrame:  # fmt: skip
+    """Benchmark `policy_text` on the suite (only `envs` of it, if given) into the folder `out`;
+    its summary rows (one per env and scene)."""
+    suite = suite_named(suite_name)
+    if envs:
+        unknown = [e for e in envs if e not in {env for env, _ in suite.pairs}]
+        if unknown:
+            allowed = ", ".join(dict.fromkeys(env for env, _ in suite.pairs))
+            raise ConfigError(f"--envs {unknown[0]!r} is not in {suite.name}; allowed: {allowed}")
+    if episodes is not None and episodes < 1:
+        raise ConfigError(f"--episodes = {episodes} is invalid; allowed: an integer >= 1")
+    if workers < 1:
+        raise ConfigError(f"--workers = {workers} is invalid; allowed: an integer >= 1")
+    torch.set_num_threads(1)
+    policy = load_policy(policy_text, name, sb3_class, suite.svo_deg)
+    n = episodes or suite.episodes
+    pairs = [Pair(policy_text, name, sb3_class, env, scene, n, suite.seed_base, suite.svo_deg)
+             for env, scene in suite.pairs if not envs or env in envs]  # fmt: skip
+    identity = {"policy": policy.identity, "name": policy.name, "seed": seed}
+    cell_key = content_key(identity)
+    run_id = f"{suite.name}__{policy.name}__seed{seed}__{cell_key[:8]}"
+    evaluations = {}
+    for pair in pairs:  # every pair's config and spaces checked before any episode runs
+        config = pair_config(policy, pair)
+        policy.actor(resolved_env_config(pair.env_id, config))
+        record = {"cell_key": cell_key, "run_id": run_id, "env_id": pair.env_id, "scene": scene_identity(pair.env_id, pair.scene, config),
+                  "episodes": n, "seed_base": suite.seed_base, "angles": [suite.svo_deg], "rows": []}  # fmt: skip
+        evaluations[pair] = with_source(record, suite.name)
+    store = ResultsStore.open(ensure_writable(out), "evaluations")
+    try:
+        done = {key for (key,) in store.db.execute("SELECT eval_key FROM evaluations")}
+        todo = [p for p in pairs if evaluations[p]["eval_key"] not in done]
+        for pair in todo:
+            store.check_evaluation(evaluations[pair])
+        store.begin_invocation({"benchmark": {"policy": policy_text, "name": policy.name, "seed": seed, "identity": identity,
+                                              "suite": asdict(suite), "envs": envs or [], "episodes": n}}, command)  # fmt: skip
+        progress(f"hcdqn benchmark: {policy.name} on {suite.name}, {len(pairs)} env-scene pairs x {n} episodes"
+                 + (f" ({len(pairs) - len(todo)} already in {out})" if len(todo) < len(pairs) else ""))  # fmt: skip
+        for pair, metrics in played(todo, workers):
+            rows = [{"run_id": run_id, "env_id": pair.env_id, "backend": BACKENDS[pair.env_id], "agent": policy.name,
+                     "svo_deg": suite.svo_deg, "seed": seed, "scene": pair.scene, "episode": i,
+                     **m, "return": svo_mix(m["return_ego"], m["return_ped"], suite.svo_deg)} for i, m in enumerate(metrics)]  # fmt: skip
+            store.record_evaluation({**evaluations[pair], "rows": rows})
+            collisions = sum(m["collision"] for m in metrics) / len(metrics)
+            success = sum(m["success"] for m in metrics) / len(metrics)
+            progress(f"  {pair.env_id:22s} {pair.scene:24s} collisions {collisions:6.1%}  success {success:6.1%}")
+        summary = store.export()
+    finally:
+        store.close()
+    return summary[summary["agent"] == policy.name]
+
+
+def played(pairs: list[Pair], workers: int):
+    """(pair, its episodes' metrics) as each finishes: in this process, or in `workers` spawned ones."""
+    if workers == 1 or len(pairs) <= 1:
+        for pair in pairs:
+            yield pair, play_pair(pair)
+        return
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, max_tasks_per_child=1) as pool:
+        futures = {pool.submit(play_pair, pair): pair for pair in pairs}
+        try:
+            for future in concurrent.futures.as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise

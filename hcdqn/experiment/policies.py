@@ -1,0 +1,265 @@
+"""Policies from anywhere, for ``hcdqn benchmark``: an hcdqn cell folder, a stable-baselines3 model
+``.zip``, a TorchScript file, ``module:callable`` or ``rule:NAME``, each loaded into a
+``BenchmarkPolicy``: its name, what identifies it, and its greedy actions in an env config.
+
+Every form sees what hcdqn's agents see: the env's observation, a flat ``float32`` vector (a batch
+of them for SB3 and TorchScript), and answers with discrete actions. A wrong observation or
+action space, a file that does not load or a policy that answers badly is refused in one line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import inspect
+import json
+import os
+import sys
+import warnings
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from hcdqn.agents.rules import RULES
+from hcdqn.errors import ConfigError
+from hcdqn.experiment.configs import agent_sections
+from hcdqn.experiment.folder import CellFolder
+from hcdqn.experiment.kinds import AGENT_KINDS, agent_kind
+from hcdqn.interface import action_space, observation_space
+from hcdqn.store import content_key
+
+TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".jit")
+FORMS = "an hcdqn cell folder, an SB3 model .zip, a TorchScript file (.pt, .ts), module:callable or rule:NAME"
+Actor = Callable[[np.ndarray], np.ndarray]  # a batch of observations -> their actions
+
+
+@dataclass
+class BenchmarkPolicy:
+    """A policy to benchmark. ``actor(resolved)`` acts in the env config `resolved`; ``sections``
+    are the observation and action sections it was made for (an hcdqn cell's own; {}: the env's)."""
+
+    name: str
+    form: str  # hcdqn, sb3, torchscript, callable or rule
+    identity: dict  # what defines it: its form, the hash of its file(s) or source, its class
+    make_actor: Callable[[dict], Actor]
+    sections: dict = field(default_factory=dict)
+    expected_spaces: tuple | None = None  # (observation shape, number of actions) it declares, if it does
+
+    @property
+    def key(self) -> str:
+        return content_key(self.identity)
+
+    def actor(self, resolved: dict) -> Actor:
+        """Its actions in env config `resolved`, checked against the env's spaces."""
+        obs_space, act_space = observation_space(resolved), action_space(resolved)
+        if self.expected_spaces is not None:
+            shape, n_actions = self.expected_spaces
+            if tuple(shape) != obs_space.shape:
+                raise ConfigError(f"policy {self.name}: observation shape {tuple(shape)} does not match the env's {obs_space.shape}; "
+                                  "allowed: a policy trained on this observation layout")  # fmt: skip
+            if n_actions != act_space.n:
+                raise ConfigError(f"policy {self.name}: {n_actions} actions do not match the env's Discrete({act_space.n}); "
+                                  "allowed: a policy trained on this action space")  # fmt: skip
+        act = self.make_actor(resolved)
+        return checked(act, self.name, obs_space, int(act_space.n))
+
+
+def checked(act: Actor, name: str, obs_space: gym.spaces.Box, n_actions: int) -> Actor:
+    """`act`, its answers checked: one action per observation, each in 0..n_actions-1."""
+
+    def checked_act(obs: np.ndarray) -> np.ndarray:
+        try:
+            actions = np.asarray(act(obs))
+        except ConfigError:
+            raise
+        except Exception as exc:  # noqa: BLE001 (the user's code may raise anything)
+            raise ConfigError(f"policy {name}: raised {type(exc).__name__} on observations of shape {obs.shape}: {exc}"
+                              .splitlines()[0][:300]) from None  # fmt: skip
+        if actions.shape != (len(obs),) or not np.issubdtype(actions.dtype, np.integer) and not _whole(actions):
+            raise ConfigError(f"policy {name}: answered {actions.shape} {actions.dtype} for {len(obs)} observations; "
+                              f"allowed: one integer action per observation")  # fmt: skip
+        actions = actions.astype(np.int64)
+        if actions.min() < 0 or actions.max() >= n_actions:
+            raise ConfigError(f"policy {name}: action {int(actions.max() if actions.max() >= n_actions else actions.min())} "
+                              f"is out of range; allowed: 0 to {n_actions - 1} (the env's Discrete({n_actions}))")  # fmt: skip
+        return actions
+
+    checked_act(np.zeros((2, *obs_space.shape), dtype=np.float32))  # a bad answer shows before any episode runs
+    return checked_act
+
+
+def _whole(values: np.ndarray) -> bool:
+    return np.issubdtype(values.dtype, np.floating) and bool(np.all(values == np.round(values)))
+
+
+def file_hash(*paths: Path) -> str:
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def load_policy(text: str, name: str | None = None, sb3_class: str | None = None, svo_deg: float = 45.0) -> BenchmarkPolicy:
+    """The policy `text` names (``FORMS``); `name` labels its rows (default: from `text`)."""
+    path = Path(text)
+    if text.startswith("rule:"):
+        policy = rule_policy(text[5:])
+    elif ":" in text and not path.exists():
+        policy = callable_policy(text)
+    elif not path.exists():
+        raise ConfigError(f"POLICY {text!r}: no such file or folder; allowed: {FORMS}")
+    elif path.is_dir():
+        policy = cell_policy(path, svo_deg)
+    elif path.suffix == ".zip":
+        policy = sb3_policy(path, sb3_class)
+    elif path.suffix in TORCHSCRIPT_SUFFIXES:
+        policy = torchscript_policy(path)
+    else:
+        raise ConfigError(f"POLICY {text!r}: unknown form ({path.suffix or 'no suffix'}); allowed: {FORMS}")
+    if name:
+        policy.name = name
+    return policy
+
+
+def rule_policy(rule: str) -> BenchmarkPolicy:
+    if rule not in RULES:
+        raise ConfigError(f"POLICY rule:{rule} is invalid; allowed: rule:{', rule:'.join(RULES)}")
+    return BenchmarkPolicy(rule, "rule", {"form": "rule", "rule": rule}, lambda resolved: RULES[rule](resolved).act)
+
+
+def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
+    """A cell folder of hcdqn train, compare or run, acting at `svo_deg` where its agent takes an angle."""
+    folder = CellFolder(path)
+    if not folder.run_json.exists():
+        raise ConfigError(f"POLICY {path}: a folder without run.json; allowed: {FORMS}")
+    info = folder.info(tuple(AGENT_KINDS))
+    kind = agent_kind(info["cell"]["agent"])
+    if kind.learns and not folder.evaluated_checkpoint.exists() and not folder.qtable.exists():
+        raise ConfigError(f"POLICY {path}: the cell has no trained network or table; allowed: a cell that finished training")
+    sections = agent_sections(info.get("config", info["task_config"]))
+    saved = kind.load(folder, info)
+    files = [f for f in (folder.run_json, folder.evaluated_checkpoint, folder.qtable) if f.exists()]
+
+    def make_actor(resolved: dict) -> Actor:
+        policy = kind.policy_in(saved, resolved)
+        return lambda obs: kind.act(policy, obs, np.full(len(obs), svo_deg))
+
+    identity = {"form": "hcdqn", "agent": kind.name, "files": file_hash(*files), "svo_deg": svo_deg}
+    shape = tuple(saved.observation_space.shape) if hasattr(saved, "observation_space") else None
+    spaces = (shape, int(saved.n_actions)) if shape is not None else None
+    return BenchmarkPolicy(info["run_id"], "hcdqn", identity, make_actor, sections, spaces)
+
+
+SB3_ALGORITHMS = {  # the policy class's module -> (package, algorithm)
+    "stable_baselines3.dqn.policies": ("stable_baselines3", "DQN"),
+    "sb3_contrib.qrdqn.policies": ("sb3_contrib", "QRDQN"),
+    "sb3_contrib.ppo_mask.policies": ("sb3_contrib", "MaskablePPO"),
+    "sb3_contrib.ppo_recurrent.policies": ("sb3_contrib", "RecurrentPPO"),
+}
+
+
+def sb3_algorithm(path: Path) -> str:
+    """The algorithm that saved `path`, from its data: DQN, QRDQN by the policy's module; PPO or A2C
+    (both with SB3's ActorCriticPolicy) by PPO's clip range."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
+        raise ConfigError(f"POLICY {path}: not a stable-baselines3 model ({type(exc).__name__}); allowed: a .zip saved by model.save") from None
+    module = data.get("policy_class", {}).get("__module__", "")
+    if module in SB3_ALGORITHMS:
+        return SB3_ALGORITHMS[module][1]
+    if module == "stable_baselines3.common.policies":
+        return "PPO" if "clip_range" in data else "A2C"
+    raise ConfigError(f"POLICY {path}: cannot tell its algorithm (policy from {module or 'unknown'}); allowed: --sb3-class NAME")
+
+
+def sb3_class_named(name: str) -> type:
+    for package in ("stable_baselines3", "sb3_contrib"):
+        try:
+            module = importlib.import_module(package)
+        except ImportError:
+            continue
+        if isinstance(getattr(module, name, None), type):
+            return getattr(module, name)
+    raise ConfigError(f"--sb3-class {name!r} is invalid; allowed: an algorithm class of stable_baselines3 or sb3_contrib "
+                      "(PPO, A2C, DQN, QRDQN, ...); install them with pip install -e '.[bench]'")  # fmt: skip
+
+
+def sb3_policy(path: Path, sb3_class: str | None) -> BenchmarkPolicy:
+    try:
+        importlib.import_module("stable_baselines3")
+    except ImportError:
+        raise ConfigError(f"POLICY {path}: an SB3 model needs stable-baselines3; allowed: pip install -e '.[bench]'") from None
+    algorithm = sb3_class or sb3_algorithm(path)
+    try:
+        model = sb3_class_named(algorithm).load(path, device="cpu")
+    except ConfigError:
+        raise
+    except Exception as exc:
+        raise ConfigError(f"POLICY {path}: {algorithm}.load failed ({type(exc).__name__}: {exc})".splitlines()[0][:300]) from None
+    if not isinstance(model.action_space, gym.spaces.Discrete):
+        raise ConfigError(f"POLICY {path}: action space {model.action_space}; allowed: Discrete (the env's actions)")
+    if not isinstance(model.observation_space, gym.spaces.Box):
+        raise ConfigError(f"POLICY {path}: observation space {model.observation_space}; allowed: a Box (the env's observation)")
+    identity = {"form": "sb3", "class": algorithm, "file": file_hash(path)}
+    spaces = (tuple(model.observation_space.shape), int(model.action_space.n))
+    return BenchmarkPolicy(f"sb3-{algorithm.lower()}:{path.stem}", "sb3", identity,
+                           lambda resolved: lambda obs: model.predict(obs, deterministic=True)[0], expected_spaces=spaces)  # fmt: skip
+
+
+def torchscript_policy(path: Path) -> BenchmarkPolicy:
+    """A TorchScript module mapping a float32 batch (batch, *observation shape) to Q-values or
+    logits (batch, actions; the greedy action is their argmax) or to actions (batch,)."""
+    try:
+        with warnings.catch_warnings():  # torch marks TorchScript as deprecated in favour of torch.export; it still loads
+            warnings.simplefilter("ignore", DeprecationWarning)
+            module = torch.jit.load(str(path), map_location="cpu")
+    except Exception as exc:  # torch raises many kinds for a file that is not TorchScript
+        raise ConfigError(f"POLICY {path}: not a TorchScript file ({type(exc).__name__}); allowed: a file saved by torch.jit.save") from None
+    module.eval()
+
+    name = f"torchscript:{path.stem}"
+
+    @torch.inference_mode()
+    def act(obs: np.ndarray) -> np.ndarray:
+        try:
+            out = module(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+        except RuntimeError as exc:  # TorchScript's message ends with the Python error
+            last = [line.strip() for line in str(exc).splitlines() if line.strip()][-1:] or [type(exc).__name__]
+            raise ConfigError(f"policy {name}: fails on observations of shape {tuple(obs.shape)} ({last[0][:200]}); "
+                              f"allowed: a module taking a float32 batch (batch, {', '.join(map(str, obs.shape[1:]))})") from None  # fmt: skip
+        if not isinstance(out, torch.Tensor) or out.ndim not in (1, 2):
+            shape = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
+            raise ConfigError(f"policy {name}: returned {shape}; allowed: a tensor (batch, actions) of Q-values or logits, or (batch,) of actions")
+        return (out.argmax(dim=1) if out.ndim == 2 else out).numpy()
+
+    return BenchmarkPolicy(name, "torchscript", {"form": "torchscript", "file": file_hash(path)}, lambda resolved: act)
+
+
+def callable_policy(text: str) -> BenchmarkPolicy:
+    """``module:callable``: a function from one observation to one action, imported from `module`
+    (its source file is what identifies it)."""
+    module_name, _, attribute = text.partition(":")
+    if os.getcwd() not in sys.path:  # a module of the working folder, as python -m would find it (workers inherit the path)
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:
+        raise ConfigError(f"POLICY {text}: module {module_name!r} cannot be imported ({type(exc).__name__}: {exc})".splitlines()[0][:300]) from None
+    function = module
+    for part in attribute.split("."):
+        function = getattr(function, part, None)
+    if not callable(function):
+        raise ConfigError(f"POLICY {text}: {module_name} has no callable {attribute!r}; allowed: module:function, the function from an observation to an action")
+    try:
+        source = inspect.getsourcefile(module)
+    except TypeError:  # a built-in module
+        source = None
+    identity = {"form": "callable", "name": text, "source": file_hash(Path(source)) if source else ""}
+    return BenchmarkPolicy(text, "callable", identity, lambda resolved: lambda obs: np.array([function(o) for o in obs]))

@@ -1,0 +1,171 @@
+"""hcdqn benchmark: policies of every form on the suite, into a results folder, by content."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from hcdqn.cli import main
+from hcdqn.engines import run_experiment
+from hcdqn.errors import ConfigError
+from hcdqn.experiment import ExperimentSpec, make_env, run_episode
+from hcdqn.experiment.benchmark import SUITES, run_benchmark
+from hcdqn.experiment.configs import env_config, resolved_env_config
+from hcdqn.experiment.policies import load_policy
+from hcdqn.store import ResultsStore
+
+CROSSWALK = ["crosswalk-v0"]
+RESOLVED = resolved_env_config("crosswalk-v0", env_config("crosswalk-v0", {}, 45.0))  # the default scene's config
+
+
+def quiet(*_) -> None:
+    pass
+
+
+def benchmark(policy, out, **kwargs):
+    return run_benchmark(str(policy), out, envs=kwargs.pop("envs", CROSSWALK), episodes=kwargs.pop("episodes", 2), progress=quiet, **kwargs)
+
+
+def scene_episodes(out) -> pd.DataFrame:
+    store = ResultsStore.open(out, create=False)
+    try:
+        return store.episodes()
+    finally:
+        store.close()
+
+
+def test_the_suite_covers_every_crossing_scene_on_every_env_it_runs_on():
+    pairs = SUITES["suite-v1"].pairs
+    assert len(pairs) == len(set(pairs)) == 25
+    assert {env for env, _ in pairs} == {"crosswalk-v0", "sumo-crosswalk-v0", "sumo-intersection-v0"}
+    assert ("sumo-intersection-v0", "route_left_traffic") in pairs and ("crosswalk-v0", "oncoming") in pairs
+
+
+def test_a_rule_gets_the_episodes_hcdqn_evaluate_plays(tmp_path):
+    from hcdqn.agents.rules import YieldPolicy
+    from hcdqn.experiment.configs import with_scene
+
+    summary = benchmark("rule:yield", tmp_path / "b", episodes=3)
+    assert len(summary) == 8 and set(summary["scene"]) == {scene for _, scene in SUITES["suite-v1"].pairs[:8]}
+    rows = scene_episodes(tmp_path / "b")
+    assert rows["run_id"].str.startswith("suite-v1__yield__seed0__").all()  # the suite's version in every row
+    config = env_config("crosswalk-v0", with_scene({}, "crowd", "crosswalk-v0"), 45.0)
+    env = make_env("crosswalk-v0", config)
+    rule = YieldPolicy(resolved_env_config("crosswalk-v0", config))
+    expected = [run_episode(env, rule, 1_000_000 + i) for i in range(3)]
+    env.close()
+    got = rows[rows["scene"] == "crowd"].sort_values("episode")
+    assert list(got["collision"]) == [m["collision"] for m in expected]
+    assert list(got["ego_travel_time_s"]) == pytest.approx([m["ego_travel_time_s"] for m in expected])
+
+
+def test_an_sb3_ppo_model_saved_by_a_user_script(tmp_path):
+    from stable_baselines3 import PPO
+
+    env = make_env("crosswalk-v0", env_config("crosswalk-v0", {}, 45.0))
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(64)
+    model.save(tmp_path / "ppo_user")
+    env.close()
+    summary = benchmark(tmp_path / "ppo_user.zip", tmp_path / "b")
+    assert set(summary["agent"]) == {"sb3-ppo:ppo_user"} and (summary["n"] == 2).all()
+    obs = np.zeros((3, 40), dtype=np.float32)
+    policy = load_policy(str(tmp_path / "ppo_user.zip"))
+    assert policy.identity["class"] == "PPO"  # found from the zip
+    assert list(policy.actor(RESOLVED)(obs)) == list(model.predict(obs, deterministic=True)[0])
+    with pytest.raises(ConfigError, match="--sb3-class 'Nope' is invalid"):
+        load_policy(str(tmp_path / "ppo_user.zip"), sb3_class="Nope")
+
+
+def test_an_sb3_model_of_another_observation_space_is_refused_in_one_line(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    DQN("MlpPolicy", gym.make("CartPole-v1"), learning_starts=0, device="cpu").save(tmp_path / "cartpole")
+    with pytest.raises(ConfigError, match=r"observation shape \(4,\) does not match the env's \(40,\)") as err:
+        benchmark(tmp_path / "cartpole.zip", tmp_path / "b")
+    assert "\n" not in str(err.value)
+
+
+def test_a_torchscript_file_of_q_values_or_of_actions(tmp_path):
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(40, 16), torch.nn.ReLU(), torch.nn.Linear(16, 6))
+    torch.jit.save(torch.jit.script(net), tmp_path / "q.pt")
+    summary = benchmark(tmp_path / "q.pt", tmp_path / "b")
+    assert set(summary["agent"]) == {"torchscript:q"}
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, 40)).astype(np.float32)
+    actor = load_policy(str(tmp_path / "q.pt")).actor(RESOLVED)
+    assert list(actor(obs)) == list(net(torch.as_tensor(obs)).argmax(1).numpy())
+
+    class Actions(torch.nn.Module):
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return torch.full((obs.shape[0],), 2, dtype=torch.long)
+
+    torch.jit.save(torch.jit.script(Actions()), tmp_path / "a.pt")
+    assert list(load_policy(str(tmp_path / "a.pt")).actor(RESOLVED)(obs)) == [2] * 5
+    torch.jit.save(torch.jit.script(torch.nn.Linear(10, 6)), tmp_path / "small.pt")
+    with pytest.raises(ConfigError, match=r"policy torchscript:small: fails on observations of shape \(2, 40\) \(.*mat1 and mat2 shapes cannot be multiplied"):
+        benchmark(tmp_path / "small.pt", tmp_path / "c")
+
+
+def test_a_module_callable_from_the_working_folder_and_workers(tmp_path, monkeypatch):
+    (tmp_path / "my_policy.py").write_text("def brake(obs):\n    return 0\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    summary = benchmark("my_policy:brake", tmp_path / "b", workers=2)
+    assert set(summary["agent"]) == {"my_policy:brake"} and len(summary) == 8
+    assert (summary["success_mean"] == 0).all()  # always the hardest braking: it never arrives
+
+
+def test_a_cell_folder_of_hcdqn_is_benchmarked_with_its_own_observation(tmp_path):
+    spec = ExperimentSpec(envs=CROSSWALK, agents=["dqn"], svo=[45.0], train_steps=300, eval_episodes=1, validation_episodes=0,
+                          scene={"observation": {"pedestrians": 2}}, dqn={"learning_starts": 100, "hidden_sizes": [8]})  # fmt: skip
+    run_experiment(spec, tmp_path / "run", show_progress=False)
+    cell = next((tmp_path / "run" / "cells").iterdir())
+    summary = benchmark(cell, tmp_path / "b")
+    assert len(summary) == 8 and summary["agent"].iloc[0] == cell.name
+    with pytest.raises(ConfigError, match=r"observation shape \(22,\) does not match the env's \(40,\)"):
+        load_policy(str(cell)).actor(RESOLVED)
+
+
+def test_pairs_are_committed_as_they_finish_and_a_rerun_skips_them(tmp_path, monkeypatch):
+    # the policy fails once the marker exists; the marker is made when the first pair is committed
+    (tmp_path / "flaky.py").write_text(
+        "import os\n"
+        "def act(obs):\n"
+        "    if obs.any() and os.path.exists(os.environ['HCDQN_TEST_MARKER']):\n"
+        "        raise RuntimeError('stopped')\n"
+        "    return 2\n"
+    )
+    marker = tmp_path / "marker"
+    monkeypatch.setenv("HCDQN_TEST_MARKER", str(marker))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    lines = []
+
+    def progress(line):
+        lines.append(line)
+        if len(lines) == 2:  # the header, then the first pair
+            marker.touch()
+
+    with pytest.raises(ConfigError, match="policy flaky:act: raised RuntimeError"):
+        run_benchmark("flaky:act", tmp_path / "b", envs=CROSSWALK, episodes=1, progress=progress)
+    assert len(scene_episodes(tmp_path / "b")) == 1  # the pair done before the failure is kept
+    marker.unlink()
+    lines.clear()
+    summary = run_benchmark("flaky:act", tmp_path / "b", envs=CROSSWALK, episodes=1, progress=lines.append)
+    assert "(1 already in" in lines[0] and len(lines) == 1 + 7 and len(summary) == 8
+    again = []
+    assert len(run_benchmark("flaky:act", tmp_path / "b", envs=CROSSWALK, episodes=1, progress=again.append)) == 8
+    assert "(8 already in" in again[0] and len(again) == 1  # nothing played again
+    other = benchmark("flaky:act", tmp_path / "b", episodes=1, name="flaky-2")  # another name is another policy
+    assert len(other) == 8 and len(scene_episodes(tmp_path / "b")) == 16
+
+
+def test_benchmark_on_the_command_line(tmp_path, capsys):
+    assert main(["benchmark", "rule:constant", "--envs", "crosswalk-v0", "--episodes", "1", "--out", str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert "constant on suite-v1, 8 env-scene pairs x 1 episodes" in out and "oncoming" in out

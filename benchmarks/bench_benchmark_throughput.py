@@ -36,7 +36,7 @@ def main() -> None:
     suite = SUITES["suite-v1"]
     policy = load_policy(args.policy, svo_deg=suite.svo_deg)
     print(f"{args.policy}, {args.episodes} episodes per pair: episodes/s of hcdqn evaluate's loop and of hcdqn benchmark")
-    ratios = []
+    ratios, differing = [], 0
     for text in args.pairs.split(","):
         env_id, scene = text.split(":")
         pair = Pair(args.policy, None, None, env_id, scene, args.episodes, EVAL_SEED_BASE, suite.svo_deg)
@@ -48,12 +48,15 @@ def main() -> None:
         start = time.perf_counter()
         lockstep = play_pair(pair)
         benchmark_s = time.perf_counter() - start
-        same = all(np.isclose(a["ego_travel_time_s"], b["ego_travel_time_s"]) and a["collision"] == b["collision"]
-                   for a, b in zip(one_by_one, lockstep))  # fmt: skip
+        same = all(np.isclose(a["ego_travel_time_s"], b["ego_travel_time_s"], equal_nan=True) and a["collision"] == b["collision"]
+                   for a, b in zip(one_by_one, lockstep))  # fmt: skip (a collision's travel time is NaN)
+        differing += not same
         ratios.append(evaluate_s / benchmark_s)
         print(f"  {env_id:22s} {scene:16s} evaluate {args.episodes / evaluate_s:7.1f}/s  benchmark {args.episodes / benchmark_s:7.1f}/s"
               f"  ratio {ratios[-1]:5.2f}x  same episodes: {same}")  # fmt: skip
     print(f"median ratio {np.median(ratios):.2f}x over {len(ratios)} pairs")
+    if differing:
+        raise SystemExit(f"{differing} pairs played other episodes than evaluate did")
 
 
 if __name__ == "__main__":

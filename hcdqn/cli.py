@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", default=None, help="only these envs of the suite, comma-separated (default: all)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per env and scene (default: the suite's, 500)")
     p.add_argument("--name", default=None, help="the policy's name in the results (default: from POLICY)")
-    p.add_argument("--seed", type=int, default=0, help="the policy's training seed, for results across seeds (default: 0)")
+    p.add_argument("--seed", type=int, default=None, help="the policy's training seed, for results across seeds (default: an hcdqn cell's, else 0)")
     p.add_argument("--sb3-class", default=None, help="the SB3 algorithm of a .zip, e.g. PPO (default: found from the zip)")
     p.add_argument("--workers", type=int, default=1, help="worker processes, one env-scene pair each at a time")
 

@@ -318,6 +318,17 @@ class ResultsStore:
         db.executemany(f"INSERT INTO episodes VALUES (?, {', '.join('?' * len(EPISODE_COLUMNS))})",
                        [[key, *_row_values(r, EPISODE_COLUMNS)] for r in rows])  # fmt: skip
 
+    def evaluation_keys(self) -> set[str]:
+        return {key for (key,) in self.db.execute("SELECT eval_key FROM evaluations")}
+
+    def cells_named(self, agent: str, seed: int) -> dict[str, str]:
+        """{cell_key: run_id} of the evaluations whose rows have this agent column and seed."""
+        rows = self.db.execute(
+            "SELECT DISTINCT e.cell_key, e.run_id FROM evaluations e JOIN episodes p ON p.eval_key = e.eval_key WHERE p.agent = ? AND p.seed = ?",
+            (agent, seed),
+        )
+        return dict(rows.fetchall())
+
     def _invocation(self) -> int:
         if self.invocation is None:
             raise RuntimeError("begin_invocation first")

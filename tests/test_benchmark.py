@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -122,12 +123,20 @@ def test_a_module_callable_from_the_working_folder_and_workers(tmp_path, monkeyp
 
 
 def test_a_cell_folder_of_hcdqn_is_benchmarked_with_its_own_observation(tmp_path):
-    spec = ExperimentSpec(envs=CROSSWALK, agents=["dqn"], svo=[45.0], train_steps=300, eval_episodes=1, validation_episodes=0,
-                          scene={"observation": {"pedestrians": 2}}, dqn={"learning_starts": 100, "hidden_sizes": [8]})  # fmt: skip
+    spec = ExperimentSpec(envs=CROSSWALK, agents=["dqn"], svo=[45.0], seeds=[3], train_steps=300, eval_episodes=1, validation_episodes=0,
+                          scene={"observation": {"pedestrians": 2}, "reward": {"ego_collision_penalty": 50.0}},
+                          dqn={"learning_starts": 100, "hidden_sizes": [8]})  # fmt: skip
     run_experiment(spec, tmp_path / "run", show_progress=False)
     cell = next((tmp_path / "run" / "cells").iterdir())
     summary = benchmark(cell, tmp_path / "b")
     assert len(summary) == 8 and summary["agent"].iloc[0] == cell.name
+    rows = scene_episodes(tmp_path / "b")
+    assert (rows["seed"] == 3).all() and rows["run_id"].str.contains("__seed3__").all()  # the cell's own seed
+    store = ResultsStore.open(tmp_path / "b", create=False)
+    keys = [json.loads(k) for (k,) in store.db.execute("SELECT keys FROM scenes")]
+    store.close()
+    # its observation, and the suite's reward, not its own
+    assert all(k["observation"]["pedestrians"] == 2 and k["reward"]["ego_collision_penalty"] == 10.0 for k in keys)
     with pytest.raises(ConfigError, match=r"observation shape \(22,\) does not match the env's \(40,\)"):
         load_policy(str(cell)).actor(RESOLVED)
 
@@ -169,3 +178,33 @@ def test_benchmark_on_the_command_line(tmp_path, capsys):
     assert main(["benchmark", "rule:constant", "--envs", "crosswalk-v0", "--episodes", "1", "--out", str(tmp_path / "b")]) == 0
     out = capsys.readouterr().out
     assert "constant on suite-v1, 8 env-scene pairs x 1 episodes" in out and "oncoming" in out
+
+
+def test_a_native_cell_plays_sumos_driver_on_sumo_pairs_only(tmp_path):
+    spec = ExperimentSpec(envs=["sumo-crosswalk-v0"], agents=["native"], svo=[45.0], eval_episodes=1).validate()
+    run_experiment(spec, tmp_path / "run", show_progress=False)
+    cell = next((tmp_path / "run" / "cells").iterdir())
+    lines = []
+    summary = run_benchmark(str(cell), tmp_path / "b", envs=["crosswalk-v0", "sumo-crosswalk-v0"], episodes=1, progress=lines.append)
+    assert set(summary["env_id"]) == {"sumo-crosswalk-v0"} and "left out: crosswalk-v0 (not its backend)" in lines[0]
+    own = pd.read_csv(tmp_path / "run" / "episodes.csv")
+    played = summary[summary["scene"] == "default"]
+    assert played["ego_travel_time_s_mean"].iloc[0] == pytest.approx(own["ego_travel_time_s"].iloc[0])  # SUMO's driver, not a rule
+
+
+def test_a_folder_refuses_another_policy_of_the_same_name_and_an_experiments_folder(tmp_path):
+    benchmark("rule:yield", tmp_path / "b", episodes=1, name="mine")
+    with pytest.raises(ConfigError, match="holds another policy named 'mine' with seed 0"):
+        benchmark("rule:constant", tmp_path / "b", episodes=1, name="mine")
+    assert len(benchmark("rule:constant", tmp_path / "b", episodes=1, name="mine", seed=1)) == 8  # another seed of it
+    run_experiment(ExperimentSpec(envs=CROSSWALK, agents=["yield"], svo=[45.0], eval_episodes=1).validate(), tmp_path / "run", show_progress=False)
+    with pytest.raises(ConfigError, match="holds an experiment's results"):
+        benchmark("rule:yield", tmp_path / "run", episodes=1)
+
+
+def test_a_policy_changed_on_disk_during_a_run_is_refused(tmp_path):
+    from hcdqn.experiment.benchmark import Pair, play_pair
+
+    pair = Pair("rule:yield", None, None, "crosswalk-v0", "default", 1, 1_000_000, 45.0, identity="0" * 64)
+    with pytest.raises(ConfigError, match="changed on disk during the benchmark"):
+        play_pair(pair)

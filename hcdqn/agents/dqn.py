@@ -516,8 +516,8 @@ def keep_if_best(agent: DQNAgent, validate: Validate, checkpoint_path, paired: b
     (``validate(agent, agent.validations)``), so a network that was lucky on one set of episodes
     does not stay best. Not paired: the same episodes every time, against the best score so far."""
     score = as_score(validate(agent, agent.validations if paired else 0))
-    if paired and agent.best_q is not None:
-        agent.best_score = as_score(validate(agent.acting_with(agent.best_q), agent.validations))
+    if paired:  # without a best network (a checkpoint from before paired validation), the selection starts again
+        agent.best_score = as_score(validate(agent.acting_with(agent.best_q), agent.validations)) if agent.best_q is not None else None
     agent.validations += 1
     if agent.best_score is None or score > agent.best_score:
         agent.best_score, agent.best_q = score, copy.deepcopy(agent.q)

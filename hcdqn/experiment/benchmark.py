@@ -14,6 +14,7 @@ import concurrent.futures
 import multiprocessing
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import pandas as pd
 import torch
 
@@ -26,7 +27,7 @@ from hcdqn.experiment.configs import (
     with_scene,
 )
 from hcdqn.experiment.evaluation import EVAL_SEED_BASE, play_episodes, with_source
-from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
+from hcdqn.experiment.policies import Actor, BenchmarkPolicy, load_policy
 from hcdqn.registration import BACKENDS
 from hcdqn.results import ensure_writable
 from hcdqn.store import ResultsStore, content_key
@@ -73,19 +74,36 @@ class Pair:
     episodes: int
     seed_base: int
     svo_deg: float
+    identity: str = ""  # the content key of the policy's identity, checked where it is loaded again
 
 
 def pair_config(policy: BenchmarkPolicy, pair: Pair) -> dict:
     """The env config of `pair` for `policy`: its sections, the scene's keys over them, the angle."""
-    return env_config(pair.env_id, with_scene(policy.sections, pair.scene, pair.env_id), pair.svo_deg)
+    return policy.env_config(env_config(pair.env_id, with_scene(policy.sections, pair.scene, pair.env_id), pair.svo_deg))
+
+
+def in_blocks(actor: Actor) -> Actor:
+    """`actor` on blocks of ``LOCKSTEP_ENVS`` rows (padded): a network's last bits depend on its
+    batch's rows, so a fixed block keeps an episode's actions whatever plays beside it."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        rows = -(-len(obs) // LOCKSTEP_ENVS) * LOCKSTEP_ENVS
+        padded = np.zeros((rows, *obs.shape[1:]), dtype=obs.dtype)
+        padded[: len(obs)] = obs
+        return np.concatenate([actor(padded[i : i + LOCKSTEP_ENVS]) for i in range(0, rows, LOCKSTEP_ENVS)])[: len(obs)]
+
+    return act
 
 
 def play_pair(pair: Pair) -> list[dict]:
     """The metrics of `pair`'s episodes (a worker's job: the policy is loaded here)."""
     torch.set_num_threads(1)
     policy = load_policy(pair.policy, pair.name, pair.sb3_class, pair.svo_deg)
+    if pair.identity and content_key(policy.identity) != pair.identity:
+        raise ConfigError(f"POLICY {pair.policy}: changed on disk during the benchmark; allowed: a policy left as it is until the run ends")
     config = pair_config(policy, pair)
     actor = policy.actor(resolved_env_config(pair.env_id, config))
+    actor = in_blocks(actor) if policy.in_blocks else actor
     n_envs = 1 if BACKENDS[pair.env_id] == "sumo" else min(LOCKSTEP_ENVS, pair.episodes)  # one libsumo simulation per process
     envs = [make_env(pair.env_id, config) for _ in range(n_envs)]
     try:
@@ -97,11 +115,12 @@ def play_pair(pair: Pair) -> list[dict]:
 
 def run_benchmark(
     policy_text: str, out, suite_name: str = "suite-v1", envs: list[str] | None = None, episodes: int | None = None,
-    name: str | None = None, seed: int = 0, sb3_class: str | None = None, workers: int = 1, command: list[str] | None = None,
+    name: str | None = None, seed: int | None = None, sb3_class: str | None = None, workers: int = 1, command: list[str] | None = None,
     progress=print,
 ) -> pd.DataFrame:  # fmt: skip
     """Benchmark `policy_text` on the suite (only `envs` of it, if given) into the folder `out`;
-    its summary rows (one per env and scene)."""
+    its summary rows (one per env and scene). `seed`: the policy's training seed (default: an
+    hcdqn cell's own, else 0)."""
     suite = suite_named(suite_name)
     if envs:
         unknown = [e for e in envs if e not in {env for env, _ in suite.pairs}]
@@ -114,9 +133,15 @@ def run_benchmark(
         raise ConfigError(f"--workers = {workers} is invalid; allowed: an integer >= 1")
     torch.set_num_threads(1)
     policy = load_policy(policy_text, name, sb3_class, suite.svo_deg)
+    seed = seed if seed is not None else policy.seed if policy.seed is not None else 0
     n = episodes or suite.episodes
-    pairs = [Pair(policy_text, name, sb3_class, env, scene, n, suite.seed_base, suite.svo_deg)
-             for env, scene in suite.pairs if not envs or env in envs]  # fmt: skip
+    wanted = [(env, scene) for env, scene in suite.pairs if not envs or env in envs]
+    left_out = sorted({env for env, _ in wanted if BACKENDS[env] not in policy.backends})
+    if len(left_out) == len({env for env, _ in wanted}):
+        raise ConfigError(f"POLICY {policy_text}: runs on no env of the benchmark ({', '.join(left_out)}); allowed: --envs of its backends")
+    policy_key = content_key(policy.identity)
+    pairs = [Pair(policy_text, name, sb3_class, env, scene, n, suite.seed_base, suite.svo_deg, policy_key)
+             for env, scene in wanted if env not in left_out]  # fmt: skip
     identity = {"policy": policy.identity, "name": policy.name, "seed": seed}
     cell_key = content_key(identity)
     run_id = f"{suite.name}__{policy.name}__seed{seed}__{cell_key[:8]}"
@@ -129,26 +154,34 @@ def run_benchmark(
         evaluations[pair] = with_source(record, suite.name)
     store = ResultsStore.open(ensure_writable(out), "evaluations")
     try:
-        done = {key for (key,) in store.db.execute("SELECT eval_key FROM evaluations")}
+        if store.meta()["kind"] == "experiment":
+            raise ConfigError(f"--out {out}: holds an experiment's results (its agents' rows would pool with the policy's); allowed: another --out")
+        others = {key: run for key, run in store.cells_named(policy.name, seed).items() if key != cell_key}
+        if others:
+            raise ConfigError(f"--out {out}: holds another policy named {policy.name!r} with seed {seed} ({next(iter(others.values()))}); "
+                              "allowed: another --name, another --seed or another --out")  # fmt: skip
+        done = store.evaluation_keys()
         todo = [p for p in pairs if evaluations[p]["eval_key"] not in done]
         for pair in todo:
             store.check_evaluation(evaluations[pair])
         store.begin_invocation({"benchmark": {"policy": policy_text, "name": policy.name, "seed": seed, "identity": identity,
                                               "suite": asdict(suite), "envs": envs or [], "episodes": n}}, command)  # fmt: skip
         progress(f"hcdqn benchmark: {policy.name} on {suite.name}, {len(pairs)} env-scene pairs x {n} episodes"
-                 + (f" ({len(pairs) - len(todo)} already in {out})" if len(todo) < len(pairs) else ""))  # fmt: skip
+                 + (f" ({len(pairs) - len(todo)} already in {out})" if len(todo) < len(pairs) else "")
+                 + (f"; left out: {', '.join(left_out)} (not its backend)" if left_out else ""))  # fmt: skip
         for pair, metrics in played(todo, workers):
             rows = [{"run_id": run_id, "env_id": pair.env_id, "backend": BACKENDS[pair.env_id], "agent": policy.name,
                      "svo_deg": suite.svo_deg, "seed": seed, "scene": pair.scene, "episode": i,
                      **m, "return": svo_mix(m["return_ego"], m["return_ped"], suite.svo_deg)} for i, m in enumerate(metrics)]  # fmt: skip
             store.record_evaluation({**evaluations[pair], "rows": rows})
+            store.export()  # the CSVs follow every commit
             collisions = sum(m["collision"] for m in metrics) / len(metrics)
             success = sum(m["success"] for m in metrics) / len(metrics)
             progress(f"  {pair.env_id:22s} {pair.scene:24s} collisions {collisions:6.1%}  success {success:6.1%}")
         summary = store.export()
     finally:
         store.close()
-    return summary[summary["agent"] == policy.name]
+    return summary[summary["agent"] == policy.name]  # the folder's other policies have other names (refused above)
 
 
 def played(pairs: list[Pair], workers: int):

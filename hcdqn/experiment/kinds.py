@@ -206,7 +206,7 @@ class DQNKind(AgentKind):
 
     def content(self, spec, cell) -> dict:
         validation = [spec.validation_episodes, spec.validation_score, spec.validation_min_success, spec.validation_interval]
-        if spec.validation_selection != "fixed":  # fixed, the rule before paired selection, keeps its cells' content
+        if spec.validation_episodes and spec.validation_selection != "fixed":  # fixed, the rule before, keeps its cells' content
             validation.append(spec.validation_selection)
         return {self.record: asdict(self.config(spec, cell)), "validation": validation}
 
@@ -223,6 +223,8 @@ class DQNKind(AgentKind):
         job.run_info["resumed_at_step"] = agent.step if agent is not None else None
         if agent is None:
             folder.best_network.unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
+        elif agent.best_q is not None:  # resumed: the best network is the checkpoint's (a later one was lost with the kill)
+            agent.acting_with(agent.best_q).save(folder.best_network, include_buffer=False)
         log = folder.training_log(cell.run_id, cell.svo_deg, logged)
         if job.progress and agent:
             job.progress(agent.step)

@@ -31,9 +31,9 @@ from hcdqn.experiment.configs import agent_sections
 from hcdqn.experiment.folder import CellFolder
 from hcdqn.experiment.kinds import AGENT_KINDS, agent_kind
 from hcdqn.interface import action_space, observation_space
-from hcdqn.store import content_key
 
 TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".jit")
+INTERFACE_SECTIONS = ("policy_frequency", "observation", "action")  # what a policy brings to a scene
 FORMS = "an hcdqn cell folder, an SB3 model .zip, a TorchScript file (.pt, .ts), module:callable or rule:NAME"
 Actor = Callable[[np.ndarray], np.ndarray]  # a batch of observations -> their actions
 
@@ -49,10 +49,10 @@ class BenchmarkPolicy:
     make_actor: Callable[[dict], Actor]
     sections: dict = field(default_factory=dict)
     expected_spaces: tuple | None = None  # (observation shape, number of actions) it declares, if it does
-
-    @property
-    def key(self) -> str:
-        return content_key(self.identity)
+    seed: int | None = None  # its training seed, where it knows it (an hcdqn cell)
+    backends: tuple[str, ...] = ("highway", "sumo")  # the backends it runs on
+    env_config: Callable[[dict], dict] = lambda config: config  # the env config it runs in, from the scene's
+    in_blocks: bool = True  # a network: fed fixed blocks of rows, as its last bits depend on a batch's size
 
     def actor(self, resolved: dict) -> Actor:
         """Its actions in env config `resolved`, checked against the env's spaces."""
@@ -129,7 +129,7 @@ def load_policy(text: str, name: str | None = None, sb3_class: str | None = None
 def rule_policy(rule: str) -> BenchmarkPolicy:
     if rule not in RULES:
         raise ConfigError(f"POLICY rule:{rule} is invalid; allowed: rule:{', rule:'.join(RULES)}")
-    return BenchmarkPolicy(rule, "rule", {"form": "rule", "rule": rule}, lambda resolved: RULES[rule](resolved).act)
+    return BenchmarkPolicy(rule, "rule", {"form": "rule", "rule": rule}, lambda resolved: RULES[rule](resolved).act, in_blocks=False)
 
 
 def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
@@ -141,7 +141,8 @@ def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
     kind = agent_kind(info["cell"]["agent"])
     if kind.learns and not folder.evaluated_checkpoint.exists() and not folder.qtable.exists():
         raise ConfigError(f"POLICY {path}: the cell has no trained network or table; allowed: a cell that finished training")
-    sections = agent_sections(info.get("config", info["task_config"]))
+    # its interface (the suite's world, reward and risk are every policy's)
+    sections = {k: v for k, v in agent_sections(info.get("config", info["task_config"])).items() if k in INTERFACE_SECTIONS}
     saved = kind.load(folder, info)
     files = [f for f in (folder.run_json, folder.evaluated_checkpoint, folder.qtable) if f.exists()]
 
@@ -152,15 +153,16 @@ def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
     identity = {"form": "hcdqn", "agent": kind.name, "files": file_hash(*files), "svo_deg": svo_deg}
     shape = tuple(saved.observation_space.shape) if hasattr(saved, "observation_space") else None
     spaces = (shape, int(saved.n_actions)) if shape is not None else None
-    return BenchmarkPolicy(info["run_id"], "hcdqn", identity, make_actor, sections, spaces)
+    return BenchmarkPolicy(info["run_id"], "hcdqn", identity, make_actor, sections, spaces, int(info["cell"]["seed"]),
+                           kind.backends, kind.env_config, kind.q_network)  # fmt: skip
 
 
 SB3_ALGORITHMS = {  # the policy class's module -> (package, algorithm)
     "stable_baselines3.dqn.policies": ("stable_baselines3", "DQN"),
     "sb3_contrib.qrdqn.policies": ("sb3_contrib", "QRDQN"),
     "sb3_contrib.ppo_mask.policies": ("sb3_contrib", "MaskablePPO"),
-    "sb3_contrib.ppo_recurrent.policies": ("sb3_contrib", "RecurrentPPO"),
 }
+RECURRENT = ("RecurrentPPO",)  # its actions need the LSTM state carried through each episode
 
 
 def sb3_algorithm(path: Path) -> str:
@@ -171,7 +173,10 @@ def sb3_algorithm(path: Path) -> str:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
         raise ConfigError(f"POLICY {path}: not a stable-baselines3 model ({type(exc).__name__}); allowed: a .zip saved by model.save") from None
-    module = data.get("policy_class", {}).get("__module__", "")
+    policy_class = data.get("policy_class") if isinstance(data, dict) else None
+    module = policy_class.get("__module__", "") if isinstance(policy_class, dict) else ""
+    if module == "sb3_contrib.ppo_recurrent.policies":
+        return "RecurrentPPO"
     if module in SB3_ALGORITHMS:
         return SB3_ALGORITHMS[module][1]
     if module == "stable_baselines3.common.policies":
@@ -179,7 +184,7 @@ def sb3_algorithm(path: Path) -> str:
     raise ConfigError(f"POLICY {path}: cannot tell its algorithm (policy from {module or 'unknown'}); allowed: --sb3-class NAME")
 
 
-def sb3_class_named(name: str) -> type:
+def sb3_class_named(name: str, path: Path, given: bool) -> type:
     for package in ("stable_baselines3", "sb3_contrib"):
         try:
             module = importlib.import_module(package)
@@ -187,8 +192,10 @@ def sb3_class_named(name: str) -> type:
             continue
         if isinstance(getattr(module, name, None), type):
             return getattr(module, name)
+    if not given:  # found from the zip: its package is missing
+        raise ConfigError(f"POLICY {path}: a {name} model needs sb3-contrib; allowed: pip install sb3-contrib")
     raise ConfigError(f"--sb3-class {name!r} is invalid; allowed: an algorithm class of stable_baselines3 or sb3_contrib "
-                      "(PPO, A2C, DQN, QRDQN, ...); install them with pip install -e '.[bench]'")  # fmt: skip
+                      "(PPO, A2C, DQN, QRDQN, ...)")  # fmt: skip
 
 
 def sb3_policy(path: Path, sb3_class: str | None) -> BenchmarkPolicy:
@@ -197,8 +204,10 @@ def sb3_policy(path: Path, sb3_class: str | None) -> BenchmarkPolicy:
     except ImportError:
         raise ConfigError(f"POLICY {path}: an SB3 model needs stable-baselines3; allowed: pip install -e '.[bench]'") from None
     algorithm = sb3_class or sb3_algorithm(path)
+    if algorithm in RECURRENT:
+        raise ConfigError(f"POLICY {path}: {algorithm} is recurrent; allowed: a feed-forward policy (hcdqn benchmark plays no LSTM state)")
     try:
-        model = sb3_class_named(algorithm).load(path, device="cpu")
+        model = sb3_class_named(algorithm, path, sb3_class is not None).load(path, device="cpu")
     except ConfigError:
         raise
     except Exception as exc:
@@ -221,7 +230,8 @@ def torchscript_policy(path: Path) -> BenchmarkPolicy:
             warnings.simplefilter("ignore", DeprecationWarning)
             module = torch.jit.load(str(path), map_location="cpu")
     except Exception as exc:  # torch raises many kinds for a file that is not TorchScript
-        raise ConfigError(f"POLICY {path}: not a TorchScript file ({type(exc).__name__}); allowed: a file saved by torch.jit.save") from None
+        hint = " (an hcdqn checkpoint: give its cell folder)" if path.suffix == ".pt" and path.stem.startswith("agent") else ""
+        raise ConfigError(f"POLICY {path}: not a TorchScript file ({type(exc).__name__}){hint}; allowed: a file saved by torch.jit.save") from None
     module.eval()
 
     name = f"torchscript:{path.stem}"
@@ -262,4 +272,4 @@ def callable_policy(text: str) -> BenchmarkPolicy:
     except TypeError:  # a built-in module
         source = None
     identity = {"form": "callable", "name": text, "source": file_hash(Path(source)) if source else ""}
-    return BenchmarkPolicy(text, "callable", identity, lambda resolved: lambda obs: np.array([function(o) for o in obs]))
+    return BenchmarkPolicy(text, "callable", identity, lambda resolved: lambda obs: np.array([function(o) for o in obs]), in_blocks=False)

@@ -34,7 +34,10 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     cells = [{**asdict(c), "run_id": c.run_id, "content": spec.cell_content(c),
               "evaluations": [[env, name, scene_identity(env, name, config)["scene_id"]] for env, name, config in spec.evaluations_of(c)]}
              for c in spec.expand()]  # fmt: skip
-    return {"spec": asdict(spec), "cells": cells, "env_configs": envs, "agents": agents}
+    recorded_spec = asdict(spec)
+    if spec.validation_selection == "fixed":  # the rule before the key existed: folders of then still resume
+        del recorded_spec["validation_selection"]
+    return {"spec": recorded_spec, "cells": cells, "env_configs": envs, "agents": agents}
 class ExperimentRunner:
     """Runs cells (inline or in worker processes) and commits each one's records to the folder's
     store as it completes. It holds a lock on the folder from start to ``finish``: a second run on

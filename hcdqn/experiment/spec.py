@@ -112,7 +112,7 @@ class ExperimentSpec(Settings):
     qlearning: dict = setting({}, "table")
     variants: list[dict] = setting([], "tables", help="[{name, dqn = {...}, dqn_svo = {...}, pqn = {...}, qlearning = {...}, train_scene = ...}], learning agents only")
     per_env: dict = setting({}, "table", help="{env id = {dqn = {...}, ...}}: one training env's hyperparameters, over the spec's, under a variant's")
-    validation_episodes: int = setting(100, "int", 0, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
+    validation_episodes: int = setting(100, "int", 0, 1_000_000, help="DQN: greedy episodes per validation; the best network is evaluated (0: the last)")
     validation_interval: int = setting(10_000, "int", 1, help="DQN: env steps between validations")
     validation_score: str = setting("return", "str", choices=VALIDATION_SCORES,
                                     help="DQN: how validations rank networks: the mean return, or safety: success >= validation_min_success first, then the fewest collisions, then the mean return")  # fmt: skip

@@ -181,7 +181,7 @@ def run_benchmark(
         summary = store.export()
     finally:
         store.close()
-    return summary[summary["agent"] == policy.name]  # the folder's other policies have other names (refused above)
+    return summary[summary["agent"] == policy.name]  # its rows, with its other seeds' (one name is one policy per seed)
 
 
 def played(pairs: list[Pair], workers: int):

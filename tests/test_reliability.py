@@ -451,3 +451,31 @@ def test_nothing_in_the_project_points_outside_it():
         path = ROOT / name
         if path.suffix in (".py", ".md", ".toml", ".txt", ".cfg") and path.is_file():
             assert "/".join(("..", "shared")) not in path.read_text(errors="replace"), name
+
+
+def test_a_resumed_cell_evaluates_the_best_network_of_its_checkpoint(tmp_path):
+    # a kill after a validation saved a new best network but before the next checkpoint: the
+    # resumed cell goes on from the checkpoint, whose best network is the one it keeps
+    import copy
+
+    import torch
+
+    from hcdqn.agents.dqn import DQNAgent
+    from hcdqn.experiment import ExperimentSpec
+    from hcdqn.experiment.folder import CellFolder
+
+    spec = ExperimentSpec(envs=["crosswalk-v0"], agents=["dqn"], svo=[45.0], train_steps=600, eval_episodes=1,
+                                     validation_episodes=2, validation_interval=300, checkpoint_interval=300,
+                                     dqn={"learning_starts": 100, "hidden_sizes": [8]}).validate()  # fmt: skip
+    (cell,) = spec.expand()
+    run_cell(cell, spec, tmp_path)
+    folder = CellFolder.of(tmp_path, cell.run_id)
+    saved = DQNAgent.load(folder.checkpoint)
+    later = copy.deepcopy(saved.best_q)
+    with torch.no_grad():
+        for p in later.parameters():
+            p.add_(1.0)
+    saved.acting_with(later).save(folder.best_network, include_buffer=False)  # the best of a validation after the checkpoint
+    run_cell(cell, spec, tmp_path, resume=True)  # the checkpoint is at the last step: no validation follows
+    kept = DQNAgent.load(folder.best_network).q.state_dict()
+    assert all(torch.equal(kept[k], v) for k, v in saved.best_q.state_dict().items())

@@ -11,10 +11,10 @@ policy's files, its name and seed, the suite, the env, the scene and the episode
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import multiprocessing
 from dataclasses import asdict, dataclass
 
-import numpy as np
 import pandas as pd
 import torch
 
@@ -26,8 +26,13 @@ from hcdqn.experiment.configs import (
     scene_identity,
     with_scene,
 )
-from hcdqn.experiment.evaluation import EVAL_SEED_BASE, play_episodes, with_source
-from hcdqn.experiment.policies import Actor, BenchmarkPolicy, load_policy
+from hcdqn.experiment.evaluation import (
+    EVAL_SEED_BASE,
+    act_in_blocks,
+    play_episodes,
+    with_source,
+)
+from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
 from hcdqn.registration import BACKENDS
 from hcdqn.results import ensure_writable
 from hcdqn.store import ResultsStore, content_key
@@ -82,19 +87,6 @@ def pair_config(policy: BenchmarkPolicy, pair: Pair) -> dict:
     return policy.env_config(env_config(pair.env_id, with_scene(policy.sections, pair.scene, pair.env_id), pair.svo_deg))
 
 
-def in_blocks(actor: Actor) -> Actor:
-    """`actor` on blocks of ``LOCKSTEP_ENVS`` rows (padded): a network's last bits depend on its
-    batch's rows, so a fixed block keeps an episode's actions whatever plays beside it."""
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        rows = -(-len(obs) // LOCKSTEP_ENVS) * LOCKSTEP_ENVS
-        padded = np.zeros((rows, *obs.shape[1:]), dtype=obs.dtype)
-        padded[: len(obs)] = obs
-        return np.concatenate([actor(padded[i : i + LOCKSTEP_ENVS]) for i in range(0, rows, LOCKSTEP_ENVS)])[: len(obs)]
-
-    return act
-
-
 def play_pair(pair: Pair) -> list[dict]:
     """The metrics of `pair`'s episodes (a worker's job: the policy is loaded here)."""
     torch.set_num_threads(1)
@@ -103,7 +95,7 @@ def play_pair(pair: Pair) -> list[dict]:
         raise ConfigError(f"POLICY {pair.policy}: changed on disk during the benchmark; allowed: a policy left as it is until the run ends")
     config = pair_config(policy, pair)
     actor = policy.actor(resolved_env_config(pair.env_id, config))
-    actor = in_blocks(actor) if policy.in_blocks else actor
+    actor = functools.partial(act_in_blocks, actor, LOCKSTEP_ENVS) if policy.in_blocks else actor
     n_envs = 1 if BACKENDS[pair.env_id] == "sumo" else min(LOCKSTEP_ENVS, pair.episodes)  # one libsumo simulation per process
     envs = [make_env(pair.env_id, config) for _ in range(n_envs)]
     try:

@@ -51,6 +51,19 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict:
     return info["metrics"]
 
 
+def act_in_blocks(act: Callable[..., np.ndarray], block: int, *columns: np.ndarray) -> np.ndarray:
+    """`act` on aligned arrays `columns` (a row per observation) in blocks of `block` rows, the last
+    padded with zeros: a network's last bits depend on its batch's rows, so a fixed block keeps each
+    row's action whatever is played beside it."""
+    n = len(columns[0])
+    rows = -(-n // block) * block
+    padded = []
+    for column in columns:
+        padded.append(np.zeros((rows, *column.shape[1:]), dtype=column.dtype))
+        padded[-1][:n] = column
+    return np.concatenate([act(*(p[i : i + block] for p in padded)) for i in range(0, rows, block)])[:n]
+
+
 def play_episodes(act: Act, envs: list[gym.Env], episodes: int, seed_base: int) -> list[dict]:
     """The metrics of `episodes` greedy episodes (episode i: seed `seed_base` + i), in episode order,
     played on `envs` in lockstep: each env takes the next episode when it finishes one, and

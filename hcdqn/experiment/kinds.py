@@ -24,7 +24,7 @@ from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearni
 from hcdqn.agents.rules import RULES
 from hcdqn.errors import ConfigError
 from hcdqn.experiment.configs import make_env
-from hcdqn.experiment.evaluation import play_episodes, validation_seed_base
+from hcdqn.experiment.evaluation import act_in_blocks, play_episodes, validation_seed_base
 from hcdqn.experiment.folder import CellFolder
 from hcdqn.registration import BACKENDS
 from hcdqn.scenario import Settings, resolve_config, schema_of
@@ -289,12 +289,8 @@ class SvoDQNKind(DQNKind):
             )
 
     def act(self, policy: SvoDQNAgent, obs: np.ndarray, angles: np.ndarray) -> np.ndarray:
-        rows = -(-len(obs) // self.BLOCK) * self.BLOCK
-        padded_obs, padded_angles = np.zeros((rows, obs.shape[1]), dtype=np.float32), np.zeros(rows)
-        padded_obs[: len(obs)], padded_angles[: len(obs)] = obs, angles
-        blocks = range(0, rows, self.BLOCK)
-        actions = [policy.at_angle(padded_angles[i : i + self.BLOCK]).act(padded_obs[i : i + self.BLOCK]) for i in blocks]
-        return np.concatenate(actions)[: len(obs)]
+        obs, angles = np.asarray(obs, dtype=np.float32), np.asarray(angles, dtype=np.float64)
+        return act_in_blocks(lambda block, block_angles: policy.at_angle(block_angles).act(block), self.BLOCK, obs, angles)
 
     def at_angle(self, policy: SvoDQNAgent, angle_deg: float) -> SvoDQNAgent:
         return policy.at_angle(angle_deg)

@@ -44,8 +44,7 @@ class BenchmarkPolicy:
     are the observation and action sections it was made for (an hcdqn cell's own; {}: the env's)."""
 
     name: str
-    form: str  # hcdqn, sb3, torchscript, callable or rule
-    identity: dict  # what defines it: its form, the hash of its file(s) or source, its class
+    identity: dict  # what defines it: its form (hcdqn, sb3, torchscript, callable or rule), the hash of its file(s) or source, its class
     make_actor: Callable[[dict], Actor]
     sections: dict = field(default_factory=dict)
     expected_spaces: tuple | None = None  # (observation shape, number of actions) it declares, if it does
@@ -129,7 +128,7 @@ def load_policy(text: str, name: str | None = None, sb3_class: str | None = None
 def rule_policy(rule: str) -> BenchmarkPolicy:
     if rule not in RULES:
         raise ConfigError(f"POLICY rule:{rule} is invalid; allowed: rule:{', rule:'.join(RULES)}")
-    return BenchmarkPolicy(rule, "rule", {"form": "rule", "rule": rule}, lambda resolved: RULES[rule](resolved).act, in_blocks=False)
+    return BenchmarkPolicy(rule, {"form": "rule", "rule": rule}, lambda resolved: RULES[rule](resolved).act, in_blocks=False)
 
 
 def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
@@ -153,14 +152,14 @@ def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
     identity = {"form": "hcdqn", "agent": kind.name, "files": file_hash(*files), "svo_deg": svo_deg}
     shape = tuple(saved.observation_space.shape) if hasattr(saved, "observation_space") else None
     spaces = (shape, int(saved.n_actions)) if shape is not None else None
-    return BenchmarkPolicy(info["run_id"], "hcdqn", identity, make_actor, sections, spaces, int(info["cell"]["seed"]),
+    return BenchmarkPolicy(info["run_id"], identity, make_actor, sections, spaces, int(info["cell"]["seed"]),
                            kind.backends, kind.env_config, kind.q_network)  # fmt: skip
 
 
-SB3_ALGORITHMS = {  # the policy class's module -> (package, algorithm)
-    "stable_baselines3.dqn.policies": ("stable_baselines3", "DQN"),
-    "sb3_contrib.qrdqn.policies": ("sb3_contrib", "QRDQN"),
-    "sb3_contrib.ppo_mask.policies": ("sb3_contrib", "MaskablePPO"),
+SB3_ALGORITHMS = {  # the policy class's module -> the algorithm
+    "stable_baselines3.dqn.policies": "DQN",
+    "sb3_contrib.qrdqn.policies": "QRDQN",
+    "sb3_contrib.ppo_mask.policies": "MaskablePPO",
 }
 RECURRENT = ("RecurrentPPO",)  # its actions need the LSTM state carried through each episode
 
@@ -178,7 +177,7 @@ def sb3_algorithm(path: Path) -> str:
     if module == "sb3_contrib.ppo_recurrent.policies":
         return "RecurrentPPO"
     if module in SB3_ALGORITHMS:
-        return SB3_ALGORITHMS[module][1]
+        return SB3_ALGORITHMS[module]
     if module == "stable_baselines3.common.policies":
         return "PPO" if "clip_range" in data else "A2C"
     raise ConfigError(f"POLICY {path}: cannot tell its algorithm (policy from {module or 'unknown'}); allowed: --sb3-class NAME")
@@ -218,7 +217,7 @@ def sb3_policy(path: Path, sb3_class: str | None) -> BenchmarkPolicy:
         raise ConfigError(f"POLICY {path}: observation space {model.observation_space}; allowed: a Box (the env's observation)")
     identity = {"form": "sb3", "class": algorithm, "file": file_hash(path)}
     spaces = (tuple(model.observation_space.shape), int(model.action_space.n))
-    return BenchmarkPolicy(f"sb3-{algorithm.lower()}:{path.stem}", "sb3", identity,
+    return BenchmarkPolicy(f"sb3-{algorithm.lower()}:{path.stem}", identity,
                            lambda resolved: lambda obs: model.predict(obs, deterministic=True)[0], expected_spaces=spaces)  # fmt: skip
 
 
@@ -249,7 +248,7 @@ def torchscript_policy(path: Path) -> BenchmarkPolicy:
             raise ConfigError(f"policy {name}: returned {shape}; allowed: a tensor (batch, actions) of Q-values or logits, or (batch,) of actions")
         return (out.argmax(dim=1) if out.ndim == 2 else out).numpy()
 
-    return BenchmarkPolicy(name, "torchscript", {"form": "torchscript", "file": file_hash(path)}, lambda resolved: act)
+    return BenchmarkPolicy(name, {"form": "torchscript", "file": file_hash(path)}, lambda resolved: act)
 
 
 def callable_policy(text: str) -> BenchmarkPolicy:
@@ -272,4 +271,4 @@ def callable_policy(text: str) -> BenchmarkPolicy:
     except TypeError:  # a built-in module
         source = None
     identity = {"form": "callable", "name": text, "source": file_hash(Path(source)) if source else ""}
-    return BenchmarkPolicy(text, "callable", identity, lambda resolved: lambda obs: np.array([function(o) for o in obs]), in_blocks=False)
+    return BenchmarkPolicy(text, identity, lambda resolved: lambda obs: np.array([function(o) for o in obs]), in_blocks=False)

@@ -63,7 +63,8 @@ def _add_cell_options(p: argparse.ArgumentParser, *, one_cell: bool, svo_default
     p.add_argument("--backend", choices=sorted(BACKEND_ENVS), help="instead of --env: highway = crosswalk-v0, sumo = sumo-crosswalk-v0")
     p.add_argument("--svo", default=svo_default, help=f"SVO angle{s} in degrees or preset name{s}{many}")
     p.add_argument("--agents", default="dqn", help=f"agent{s}{many}: dqn, dqn-svo (one network for every --svo angle), "
-                   "pqn (parallel Q-learning, no replay), qlearning, constant, ttc, yield, native (SUMO)")  # fmt: skip
+                   "pqn (parallel Q-learning, no replay), qlearning, constant, ttc, yield, autoware, native (SUMO), "
+                   "sb3-ppo, sb3-dqn, sb3-qrdqn (stable-baselines3, the bench extra)")  # fmt: skip
     p.add_argument("--seeds", default="0", help=f"training seed{s}{many}")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per cell")
     p.add_argument("--steps", type=int, default=20_000, help="training env steps per learning cell")
@@ -120,9 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", help="any policy on a named suite of scenes: an hcdqn cell, an SB3 .zip, TorchScript, module:callable")
     p.add_argument("policy", help="an hcdqn cell folder, an SB3 model .zip, a TorchScript file (.pt, .ts), module:callable or rule:NAME")
     p.add_argument("--out", required=True, help="results folder (a rerun into it skips the env-scene pairs it holds)")
-    p.add_argument("--suite", default="suite-v1", help="the suite: suite-v1 (every crossing scene on every env it runs on)")
+    p.add_argument("--suite", default="suite-v2", help="the suite: suite-v2 (every crossing scene on every env it runs on, and "
+                   "the scripted edge cases on the crosswalk envs) or suite-v1 (without the edge cases)")  # fmt: skip
     p.add_argument("--envs", default=None, help="only these envs of the suite, comma-separated (default: all)")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per env and scene (default: the suite's, 500)")
+    p.add_argument("--episodes", type=int, default=None, help="random episodes per env and scene (default: the suite's, 500; edge cases play all theirs)")
     p.add_argument("--name", default=None, help="the policy's name in the results (default: from POLICY)")
     p.add_argument("--seed", type=int, default=None, help="the policy's training seed, for results across seeds (default: an hcdqn cell's, else 0)")
     p.add_argument("--sb3-class", default=None, help="the SB3 algorithm of a .zip, e.g. PPO (default: found from the zip)")
@@ -134,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="markdown tables of results folders, each with what ran (spec, command, commit, date)")
     p.add_argument("results", nargs="+", help="results folders")
     p.add_argument("--by-scene", action="store_true", help="one table per env: a row per scene, a column per agent and angle")
+    p.add_argument("--leaderboard", action="store_true", help="folders of hcdqn benchmark: a row per policy (IQM and probability of "
+                   "improvement through rliable, the stats extra) and a table per env; with --out, its CSVs and figure beside it")  # fmt: skip
+    p.add_argument("--baseline", default=None, help="--leaderboard: the policy to compare against (default: yield, where present)")
     p.add_argument("--title", default=None, help="a heading over the tables (default: none)")
     p.add_argument("--out", default=None, help="write the markdown to this file (default: print it)")
 
@@ -285,6 +290,17 @@ def cmd_benchmark(args) -> int:
 def cmd_report(args) -> int:
     from hcdqn.report import report
 
+    if args.leaderboard:
+        from hcdqn.experiment.leaderboard import leaderboard
+
+        if args.by_scene:
+            raise ConfigError("--by-scene is not for --leaderboard (it has a table per env already); allowed: one of them")
+        text = leaderboard([Path(r) for r in args.results], args.baseline, Path(args.out) if args.out else None, args.title, COMMAND)
+        if not args.out:
+            print(text, end="")
+        return 0
+    if args.baseline:
+        raise ConfigError("--baseline is only for --leaderboard; allowed: --leaderboard --baseline NAME")
     text = report([Path(r) for r in args.results], by_scene=args.by_scene, title=args.title, command=COMMAND)
     if args.out:
         from hcdqn.results import atomic_write_text

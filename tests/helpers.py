@@ -19,7 +19,18 @@ def snapshot(peds=(), s=100.0, speed=10.0, time_s=0.0, collision=False, accel=0.
 
 
 CONFIG = default_config()
-__all__ = ["CONFIG", "CROSSING", "DONE", "WAITING", "cell_dir", "ego", "one_line_cli_error", "ped", "run_name", "snapshot"]
+__all__ = ["CONFIG", "CROSSING", "DONE", "WAITING", "cell_dir", "ego", "one_line_cli_error", "ped", "run_name", "snapshot", "stored_episodes"]
+
+
+def stored_episodes(out):
+    """Every episode row of the results store in folder `out`."""
+    from hcdqn.store import ResultsStore
+
+    store = ResultsStore.open(out, create=False)
+    try:
+        return store.episodes()
+    finally:
+        store.close()
 
 
 def cell_dir(out, name: str):

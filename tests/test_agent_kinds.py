@@ -34,7 +34,7 @@ def test_a_new_agent_is_one_registered_class(brake, tmp_path):
     assert (braking["success"] == 0).all() and (braking["collision"] == 0).all()  # it stops and stays stopped
     evaluated = evaluate_run(cell_dir(tmp_path / "run", "crosswalk-v0__brake__seed0"), "sumo-crosswalk-v0", 1, tmp_path / "on_sumo")
     assert set(evaluated["agent"]) == {"brake<-crosswalk-v0"}
-    with pytest.raises(ConfigError, match="agent = 'coast' is invalid; allowed: one of dqn, dqn-svo, pqn, qlearning, constant, ttc, yield, native, brake"):
+    with pytest.raises(ConfigError, match="agent = 'coast' is invalid; allowed: one of dqn, dqn-svo, pqn, qlearning, constant, ttc, yield, autoware, native, sb3-ppo, sb3-dqn, sb3-qrdqn, brake"):
         ExperimentSpec(agents=["coast"])
 
 

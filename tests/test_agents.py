@@ -21,7 +21,7 @@ from hcdqn.agents.dqn import (
 )
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent
 from hcdqn.agents.replay import Batch, NStepWindow
-from hcdqn.agents.rules import ConstantSpeedPolicy, TTCPolicy, YieldPolicy
+from hcdqn.agents.rules import ConstantSpeedPolicy, CrosswalkModulePolicy, TTCPolicy, YieldPolicy
 from hcdqn.errors import ConfigError
 from hcdqn.interface import ObservationLayout
 from hcdqn.scenario import default_config
@@ -369,6 +369,29 @@ def test_yield_rule():
     assert accel[rule.act(obs_of(on_crosswalk, s=100.0, speed=0.0))] == 1.0  # standing far from the line: creep up
     assert accel[rule.act(obs_of(ped(lon=3.0), s=116.0, speed=0.0))] == 0.0  # at the line: stay
     assert accel[rule.act(obs_of(s=100.0))] >= 0  # nobody there
+
+
+def test_autoware_rule_compares_the_times_to_the_conflict_point():
+    rule = CrosswalkModulePolicy(CONFIG, pass_first_margin_s=2.0, pass_later_margin_s=1.0)
+    accel = CONFIG["action"]["accelerations_mps2"]
+    stepping_in = ped(lon=20.0, lat=-3.5, v_lat=1.3, state=CROSSING)  # in the 1.4 m half-corridor after 1.6 s, out after 3.8 s
+    enter, leave = rule.corridor_times(ObservationLayout(CONFIG).decode(obs_of(stepping_in)).pedestrians[0])
+    assert enter == pytest.approx(2.1 / 1.3, abs=0.01) and leave == pytest.approx(4.9 / 1.3, abs=0.01)
+    assert accel[rule.act(obs_of(stepping_in, s=100.0))] < 0  # the car would arrive at 1.9 s: stop before the crosswalk
+    assert accel[rule.act(obs_of(ped(lon=80.0, lat=-3.5, v_lat=1.3, state=CROSSING), s=40.0))] >= 0  # it has crossed before the car comes
+    assert accel[rule.act(obs_of(ped(lon=10.0, lat=-9.0, v_lat=1.0, state=CROSSING), s=100.0))] >= 0  # the car clears 2 s before it enters
+    assert accel[rule.act(obs_of(ped(lon=20.0, lat=2.5, v_lat=1.3, state=CROSSING), s=100.0))] >= 0  # walking away
+    assert accel[rule.act(obs_of(ped(lon=20.0, lat=-2.35, v_lat=0.0, state=WAITING), s=100.0))] < 0  # intent: standing at the curb
+    assert accel[rule.act(obs_of(ped(lon=20.0, lat=0.0, v_lat=0.0, state=CROSSING), s=100.0))] < 0  # standing in the car's path
+
+
+def test_autoware_rule_treats_a_full_observation_as_an_occluded_crosswalk():
+    rule = CrosswalkModulePolicy(CONFIG)
+    accel = CONFIG["action"]["accelerations_mps2"]
+    leaving = ped("a", lon=20.0, lat=2.5, v_lat=1.3, state=CROSSING)  # on the crosswalk, walking away
+    sidewalk = [ped(f"s{i}", lon=-10.0 - i, lat=-2.35, v_lon=1.3, v_lat=0.0, heading=0.0, state=DONE) for i in range(3)]
+    assert accel[rule.act(obs_of(leaving, *sidewalk[:2], s=100.0))] >= 0  # a free slot: everyone is seen
+    assert accel[rule.act(obs_of(leaving, *sidewalk, s=100.0))] < 0  # all 4 slots taken: more may be on it
 
 
 def test_dqn_trains_on_a_vector_env_of_subprocess_sumo_workers():

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from helpers import stored_episodes
 
 from hcdqn.cli import main
 from hcdqn.engines import run_experiment
@@ -16,7 +17,10 @@ from hcdqn.errors import ConfigError
 from hcdqn.experiment import ExperimentSpec, make_env, run_episode
 from hcdqn.experiment.benchmark import SUITES, run_benchmark
 from hcdqn.experiment.configs import env_config, resolved_env_config
+from hcdqn.experiment.edge_cases import EDGE_CASES
 from hcdqn.experiment.policies import load_policy
+from hcdqn.interface import ObservationLayout
+from hcdqn.pedestrian_model import stopping_distance
 from hcdqn.store import ResultsStore
 
 CROSSWALK = ["crosswalk-v0"]
@@ -28,15 +32,9 @@ def quiet(*_) -> None:
 
 
 def benchmark(policy, out, **kwargs):
-    return run_benchmark(str(policy), out, envs=kwargs.pop("envs", CROSSWALK), episodes=kwargs.pop("episodes", 2), progress=quiet, **kwargs)
-
-
-def scene_episodes(out) -> pd.DataFrame:
-    store = ResultsStore.open(out, create=False)
-    try:
-        return store.episodes()
-    finally:
-        store.close()
+    """`policy` on suite-v1 (without the edge cases, for speed) on crosswalk-v0, 2 episodes a scene."""
+    kwargs = {"suite_name": "suite-v1", "envs": CROSSWALK, "episodes": 2, "progress": quiet} | kwargs
+    return run_benchmark(str(policy), out, **kwargs)
 
 
 def test_the_suite_covers_every_crossing_scene_on_every_env_it_runs_on():
@@ -46,13 +44,47 @@ def test_the_suite_covers_every_crossing_scene_on_every_env_it_runs_on():
     assert ("sumo-intersection-v0", "route_left_traffic") in pairs and ("crosswalk-v0", "oncoming") in pairs
 
 
+def test_suite_v2_adds_the_scripted_edge_cases_on_the_crosswalk_envs():
+    v1, v2 = SUITES["suite-v1"], SUITES["suite-v2"]
+    assert v2.pairs == v1.pairs and not v1.edge_cases
+    assert set(v2.edge_cases) == {(env, case) for env in ("crosswalk-v0", "sumo-crosswalk-v0") for case in EDGE_CASES} - {
+        ("sumo-crosswalk-v0", "last_moment")}  # where SUMO holds the pedestrian at the crossing's edge: no last moment
+
+
+def test_an_edge_case_steps_out_at_the_last_moment_and_is_the_same_every_time(tmp_path):
+    case = EDGE_CASES["last_moment"]
+    options = case.episodes(RESOLVED)
+    assert len(options) == case.count and len({json.dumps(o, sort_keys=True) for o in options}) == case.count
+    env = make_env("crosswalk-v0", env_config("crosswalk-v0", {}, 45.0))
+    hold = 3  # 0 m/s^2 of the default actions
+    layout = ObservationLayout(RESOLVED)
+    obs, _ = env.reset(seed=0, options=options[13])  # 10 m/s, 2 m beyond the stopping distance
+    gaps = []
+    while True:
+        if any(p.in_crosswalk or abs(p.v_lat) > 0 for p in layout.decode(obs).pedestrians) and not gaps:
+            gaps.append(layout.decode(obs).crosswalk_near)
+        obs, _, terminated, truncated, info = env.step(hold)
+        if terminated or truncated:
+            break
+    env.close()
+    stopping = stopping_distance(10.0, RESOLVED["pedestrians"]["safe_decel_mps2"])
+    assert stopping <= gaps[0] <= stopping + 4.0  # it steps out when the car can just stop for it
+    assert info["metrics"]["collision"]  # a car that holds its speed hits it
+    first = benchmark("rule:constant", tmp_path / "a", episodes=1, suite_name="suite-v2")
+    again = benchmark("rule:constant", tmp_path / "b", episodes=1, suite_name="suite-v2")
+    edge = first[first["scene"].str.startswith("edge:")]
+    assert dict(zip(edge["scene"], edge["n"])) == {f"edge:{name}": c.count for name, c in EDGE_CASES.items()}
+    assert edge.loc[edge["scene"] == "edge:last_moment", "collision_rate"].iloc[0] == 1.0
+    assert first.drop(columns="scene_id").equals(again.drop(columns="scene_id")) and list(first["scene_id"]) == list(again["scene_id"])
+
+
 def test_a_rule_gets_the_episodes_hcdqn_evaluate_plays(tmp_path):
     from hcdqn.agents.rules import YieldPolicy
     from hcdqn.experiment.configs import with_scene
 
     summary = benchmark("rule:yield", tmp_path / "b", episodes=3)
     assert len(summary) == 8 and set(summary["scene"]) == {scene for _, scene in SUITES["suite-v1"].pairs[:8]}
-    rows = scene_episodes(tmp_path / "b")
+    rows = stored_episodes(tmp_path / "b")
     assert rows["run_id"].str.startswith("suite-v1__yield__seed0__").all()  # the suite's version in every row
     config = env_config("crosswalk-v0", with_scene({}, "crowd", "crosswalk-v0"), 45.0)
     env = make_env("crosswalk-v0", config)
@@ -130,7 +162,7 @@ def test_a_cell_folder_of_hcdqn_is_benchmarked_with_its_own_observation(tmp_path
     cell = next((tmp_path / "run" / "cells").iterdir())
     summary = benchmark(cell, tmp_path / "b")
     assert len(summary) == 8 and summary["agent"].iloc[0] == cell.name
-    rows = scene_episodes(tmp_path / "b")
+    rows = stored_episodes(tmp_path / "b")
     assert (rows["seed"] == 3).all() and rows["run_id"].str.contains("__seed3__").all()  # the cell's own seed
     store = ResultsStore.open(tmp_path / "b", create=False)
     keys = [json.loads(k) for (k,) in store.db.execute("SELECT keys FROM scenes")]
@@ -161,23 +193,23 @@ def test_pairs_are_committed_as_they_finish_and_a_rerun_skips_them(tmp_path, mon
             marker.touch()
 
     with pytest.raises(ConfigError, match="policy flaky:act: raised RuntimeError"):
-        run_benchmark("flaky:act", tmp_path / "b", envs=CROSSWALK, episodes=1, progress=progress)
-    assert len(scene_episodes(tmp_path / "b")) == 1  # the pair done before the failure is kept
+        run_benchmark("flaky:act", tmp_path / "b", "suite-v1", envs=CROSSWALK, episodes=1, progress=progress)
+    assert len(stored_episodes(tmp_path / "b")) == 1  # the pair done before the failure is kept
     marker.unlink()
     lines.clear()
-    summary = run_benchmark("flaky:act", tmp_path / "b", envs=CROSSWALK, episodes=1, progress=lines.append)
+    summary = run_benchmark("flaky:act", tmp_path / "b", "suite-v1", envs=CROSSWALK, episodes=1, progress=lines.append)
     assert "(1 already in" in lines[0] and len(lines) == 1 + 7 and len(summary) == 8
     again = []
-    assert len(run_benchmark("flaky:act", tmp_path / "b", envs=CROSSWALK, episodes=1, progress=again.append)) == 8
+    assert len(run_benchmark("flaky:act", tmp_path / "b", "suite-v1", envs=CROSSWALK, episodes=1, progress=again.append)) == 8
     assert "(8 already in" in again[0] and len(again) == 1  # nothing played again
     other = benchmark("flaky:act", tmp_path / "b", episodes=1, name="flaky-2")  # another name is another policy
-    assert len(other) == 8 and len(scene_episodes(tmp_path / "b")) == 16
+    assert len(other) == 8 and len(stored_episodes(tmp_path / "b")) == 16
 
 
 def test_benchmark_on_the_command_line(tmp_path, capsys):
     assert main(["benchmark", "rule:constant", "--envs", "crosswalk-v0", "--episodes", "1", "--out", str(tmp_path / "b")]) == 0
     out = capsys.readouterr().out
-    assert "constant on suite-v1, 8 env-scene pairs x 1 episodes" in out and "oncoming" in out
+    assert "constant on suite-v2, 11 env-scene pairs x 1 episodes" in out and "oncoming" in out and "edge:last_moment" in out
 
 
 def test_a_native_cell_plays_sumos_driver_on_sumo_pairs_only(tmp_path):
@@ -185,7 +217,7 @@ def test_a_native_cell_plays_sumos_driver_on_sumo_pairs_only(tmp_path):
     run_experiment(spec, tmp_path / "run", show_progress=False)
     cell = next((tmp_path / "run" / "cells").iterdir())
     lines = []
-    summary = run_benchmark(str(cell), tmp_path / "b", envs=["crosswalk-v0", "sumo-crosswalk-v0"], episodes=1, progress=lines.append)
+    summary = run_benchmark(str(cell), tmp_path / "b", "suite-v1", envs=["crosswalk-v0", "sumo-crosswalk-v0"], episodes=1, progress=lines.append)
     assert set(summary["env_id"]) == {"sumo-crosswalk-v0"} and "left out: crosswalk-v0 (not its backend)" in lines[0]
     own = pd.read_csv(tmp_path / "run" / "episodes.csv")
     played = summary[summary["scene"] == "default"]

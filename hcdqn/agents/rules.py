@@ -15,6 +15,17 @@ yield     stops before the crosswalk whenever a pedestrian is on it or waiting a
           junction, if it still can: it holds its speed until the deceleration needed
           reaches ``start_braking_mps2``, then brakes with the gentlest action that
           suffices (the hardest one if none does); then proceeds
+autoware  after Autoware's crosswalk module: for each pedestrian walking toward the car's
+          corridor, the time the car needs to reach the conflict point and clear it against
+          the time the pedestrian enters and leaves the corridor; the car goes first if it
+          clears ``pass_first_margin_s`` before the pedestrian enters, goes after if the
+          pedestrian leaves ``pass_later_margin_s`` before the car arrives, and otherwise
+          stops before the conflict point (the crosswalk's near edge); it also stops for a
+          pedestrian who shows intent (standing at the curb or on the road, facing across)
+          and for one walking along the route on a crosswalk (a turn's exit arm), as ``yield``
+          does, braking the way ``yield`` brakes; with every observation slot taken and a
+          pedestrian on the crosswalk, it treats the crosswalk as occluded (more pedestrians
+          may be on it) and stops before it while it still can
 """
 
 from __future__ import annotations
@@ -161,4 +172,71 @@ class YieldPolicy(RulePolicy):
         return self.action_for(braking.max() if braking.size else self.accels.min())
 
 
-RULES = {"constant": ConstantSpeedPolicy, "ttc": TTCPolicy, "yield": YieldPolicy}
+class CrosswalkModulePolicy(YieldPolicy):
+    name = "autoware"
+    STANDING_MPS = 0.1
+
+    def __init__(self, config: dict, pass_first_margin_s: float = 2.0, pass_later_margin_s: float = 1.0, **yield_options) -> None:
+        super().__init__(config, **yield_options)
+        self.pass_first_margin_s, self.pass_later_margin_s = pass_first_margin_s, pass_later_margin_s
+        self.ego_length = config["ego"]["length_m"]
+
+    def by_intent(self, p: ObservedPedestrian) -> bool:
+        """Whether the yield rule decides for `p`: it stands, or walks more along the route than
+        across it (on a crosswalk of a turn, where the route frame cannot place a conflict point)."""
+        return math.hypot(p.v_lon, p.v_lat) <= self.STANDING_MPS or (p.in_crosswalk and abs(p.v_lon) > abs(p.v_lat))
+
+    def corridor_times(self, p: ObservedPedestrian) -> tuple[float, float]:
+        """When the pedestrian enters and leaves the car's corridor at its present lateral speed
+        ((inf, inf): it never does; (0, inf): it stands in it)."""
+        inside, speed = abs(p.lat) <= self.half_corridor, abs(p.v_lat)
+        if speed <= self.STANDING_MPS:
+            return (0.0, math.inf) if inside else (math.inf, math.inf)
+        if inside:
+            return 0.0, (self.half_corridor - math.copysign(1.0, p.v_lat) * p.lat) / speed
+        if p.lat * p.v_lat >= 0:
+            return math.inf, math.inf  # walking away from the corridor
+        return (abs(p.lat) - self.half_corridor) / speed, (abs(p.lat) + self.half_corridor) / speed
+
+    def time_to_cover(self, distance: float, speed: float) -> float:
+        """The car's time to drive `distance`, accelerating at its strongest action up to the target speed."""
+        if distance <= 0:
+            return 0.0
+        accel, top = max(self.accels.max(), 1e-6), max(self.target_speed, speed)
+        ramp = (top - speed) / accel
+        ramp_distance = speed * ramp + 0.5 * accel * ramp * ramp
+        if ramp_distance >= distance:
+            return (-speed + math.sqrt(speed * speed + 2.0 * accel * distance)) / accel
+        return ramp + (distance - ramp_distance) / top
+
+    def must_yield(self, pedestrians: list[ObservedPedestrian], zone: tuple[float, float] | None, speed: float) -> float | None:
+        """Distance to stop within: the yield rule's (pedestrians who show intent) and the
+        conflict points the car cannot pass with the margins; None if it may go on."""
+        by_intent = [p for p in pedestrians if self.by_intent(p)]
+        stop_at = super().must_yield(by_intent, zone, speed)
+        for p in pedestrians:
+            if p.lon <= 0 or p in by_intent:
+                continue
+            enter, leave = self.corridor_times(p)
+            if enter == math.inf:
+                continue
+            conflict = p.lon + p.v_lon * enter
+            arrive = self.time_to_cover(conflict, speed)
+            clear = self.time_to_cover(conflict + self.ego_length, speed)
+            if clear + self.pass_first_margin_s < enter or leave + self.pass_later_margin_s < arrive:
+                continue
+            in_zone = zone is not None and zone[0] - 1.0 <= conflict <= zone[1] + 1.0
+            edge = min(zone[0], conflict) if in_zone else min(conflict, p.lon - self.LATER_CROSSWALK_EDGE_M) if p.in_crosswalk else conflict
+            target = edge - self.stop_margin_m
+            if not self._can_stop(target, speed):
+                target = conflict - self.stop_margin_m  # past the line: stop short of the pedestrian's path
+                if clear < enter and not self._can_stop(target, speed):
+                    continue  # too late to stop, yet clear before it enters: braking would leave the car in its path
+            stop_at = target if stop_at is None else min(stop_at, target)
+        full = len(pedestrians) >= self.layout.k  # more pedestrians than slots may be about: treat the crosswalk as occluded
+        if full and zone is not None and any(p.in_crosswalk for p in pedestrians) and self._can_stop(zone[0] - self.stop_margin_m, speed):
+            stop_at = zone[0] - self.stop_margin_m if stop_at is None else min(stop_at, zone[0] - self.stop_margin_m)
+        return stop_at
+
+
+RULES = {"constant": ConstantSpeedPolicy, "ttc": TTCPolicy, "yield": YieldPolicy, "autoware": CrosswalkModulePolicy}

@@ -11,6 +11,7 @@ configs     env configs and scenes         evaluation  lockstep episodes and the
 cell        one cell, trained and evaluated
 runner      the whole experiment, resumable
 folder      a cell's folder                saved       ``hcdqn evaluate`` of a saved cell
+sb3_kinds   stable-baselines3 agent kinds  benchmark   ``hcdqn benchmark`` (policies, edge_cases, leaderboard)
 """
 
 from hcdqn.experiment.cell import run_cell
@@ -31,6 +32,7 @@ from hcdqn.experiment.evaluation import (
 )
 from hcdqn.experiment.folder import CellFolder
 from hcdqn.experiment.kinds import AGENT_KINDS, AgentKind, agent_kind, register
+from hcdqn.experiment.sb3_kinds import SB3_KINDS  # noqa: F401  (registers sb3-ppo, sb3-dqn, sb3-qrdqn)
 from hcdqn.experiment.runner import ExperimentRunner, format_error, resolved_experiment
 from hcdqn.experiment.saved import evaluate_run
 from hcdqn.experiment.spec import Cell, ExperimentSpec, load_spec

@@ -1,11 +1,13 @@
 """``hcdqn benchmark POLICY``: any policy on a named, versioned suite of scenes, into a results folder.
 
 A suite lists (env, scene) pairs, the episodes of each (evaluation seeds 1,000,000 + i, the
-same for every policy) and the SVO angle of the ``return`` column. A policy sees each scene with
-its own observation and action sections (an hcdqn cell's; the env's defaults otherwise). Each
-pair's episodes are one evaluation of the store, committed when the pair finishes: a kill keeps
-the pairs done, and a rerun into the same folder skips them (they are the same by content: the
-policy's files, its name and seed, the suite, the env, the scene and the episodes).
+same for every policy), its scripted edge cases (``hcdqn.experiment.edge_cases``: scenes named
+``edge:<case>``, on the env's default scene) and the SVO angle of the ``return`` column. A
+policy sees each scene with its own observation and action sections (an hcdqn cell's; the env's
+defaults otherwise). Each pair's episodes are one evaluation of the store, committed when the
+pair finishes: a kill keeps the pairs done, and a rerun into the same folder skips them (they are
+the same by content: the policy's files, its name and seed, the suite, the env, the scene and
+the episodes).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from hcdqn.experiment.configs import (
     scene_identity,
     with_scene,
 )
+from hcdqn.experiment.edge_cases import EDGE_CASES, EDGE_PREFIX, EdgeCase
 from hcdqn.experiment.evaluation import (
     EVAL_SEED_BASE,
     act_in_blocks,
@@ -51,14 +54,26 @@ class Suite:
     episodes: int = 500
     svo_deg: float = 45.0  # the angle of the rows' return (collisions and success do not depend on it)
     seed_base: int = EVAL_SEED_BASE
+    edge_cases: tuple[tuple[str, str], ...] = ()  # (env id, case name): played in full whatever --episodes says
 
 
+RANDOM_PAIRS = tuple(
+    [(env, scene) for env in ("crosswalk-v0", "sumo-crosswalk-v0") for scene in CROSSWALK_SCENES]
+    + [("sumo-intersection-v0", scene) for scene in INTERSECTION_SCENES]
+)
 SUITES = {
-    "suite-v1": Suite("suite-v1", tuple(
-        [(env, scene) for env in ("crosswalk-v0", "sumo-crosswalk-v0") for scene in CROSSWALK_SCENES]
-        + [("sumo-intersection-v0", scene) for scene in INTERSECTION_SCENES]
-    )),
+    "suite-v1": Suite("suite-v1", RANDOM_PAIRS),
+    # last_moment not on SUMO: its pedestrian walks in to the crossing first, and SUMO holds it there while the car is close
+    "suite-v2": Suite("suite-v2", RANDOM_PAIRS, edge_cases=tuple(
+        (env, case) for env in ("crosswalk-v0", "sumo-crosswalk-v0") for case in EDGE_CASES
+        if not (env == "sumo-crosswalk-v0" and case == "last_moment"))),
 }  # fmt: skip
+DEFAULT_SUITE = "suite-v2"
+
+
+def suite_pairs(suite: Suite) -> list[tuple[str, str]]:
+    """Every (env, scene) of `suite`: its random scenes, then its edge cases (``edge:<case>``)."""
+    return [*suite.pairs, *((env, EDGE_PREFIX + case) for env, case in suite.edge_cases)]
 
 
 def suite_named(name: str) -> Suite:
@@ -81,10 +96,27 @@ class Pair:
     svo_deg: float
     identity: str = ""  # the content key of the policy's identity, checked where it is loaded again
 
+    @property
+    def edge_case(self) -> EdgeCase | None:
+        return EDGE_CASES[self.scene.removeprefix(EDGE_PREFIX)] if self.scene.startswith(EDGE_PREFIX) else None
+
 
 def pair_config(policy: BenchmarkPolicy, pair: Pair) -> dict:
-    """The env config of `pair` for `policy`: its sections, the scene's keys over them, the angle."""
-    return policy.env_config(env_config(pair.env_id, with_scene(policy.sections, pair.scene, pair.env_id), pair.svo_deg))
+    """The env config of `pair` for `policy`: its sections, the scene's keys over them (an edge
+    case's: the default scene's), the angle."""
+    scene = "default" if pair.edge_case else pair.scene
+    return policy.env_config(env_config(pair.env_id, with_scene(policy.sections, scene, pair.env_id), pair.svo_deg))
+
+
+def pair_scene(pair: Pair, config: dict) -> tuple[dict, list[dict] | None]:
+    """The scene identity of `pair` under `config`, and its episodes' reset options (edge cases;
+    None for random episodes). An edge case's identity holds its scripted episodes."""
+    scene = scene_identity(pair.env_id, pair.scene, config)
+    if not pair.edge_case:
+        return scene, None
+    options = pair.edge_case.episodes(resolved_env_config(pair.env_id, config))
+    keys = {**scene["keys"], "scripted_episodes": options}
+    return {"name": pair.scene, "keys": keys, "scene_id": content_key({"env_id": pair.env_id, "keys": keys})}, options
 
 
 def play_pair(pair: Pair) -> list[dict]:
@@ -99,14 +131,14 @@ def play_pair(pair: Pair) -> list[dict]:
     n_envs = 1 if BACKENDS[pair.env_id] == "sumo" else min(LOCKSTEP_ENVS, pair.episodes)  # one libsumo simulation per process
     envs = [make_env(pair.env_id, config) for _ in range(n_envs)]
     try:
-        return play_episodes(lambda _, obs: actor(obs), envs, pair.episodes, pair.seed_base)
+        return play_episodes(lambda _, obs: actor(obs), envs, pair.episodes, pair.seed_base, pair_scene(pair, config)[1])
     finally:
         for env in envs:
             env.close()
 
 
 def run_benchmark(
-    policy_text: str, out, suite_name: str = "suite-v1", envs: list[str] | None = None, episodes: int | None = None,
+    policy_text: str, out, suite_name: str = DEFAULT_SUITE, envs: list[str] | None = None, episodes: int | None = None,
     name: str | None = None, seed: int | None = None, sb3_class: str | None = None, workers: int = 1, command: list[str] | None = None,
     progress=print,
 ) -> pd.DataFrame:  # fmt: skip
@@ -127,13 +159,15 @@ def run_benchmark(
     policy = load_policy(policy_text, name, sb3_class, suite.svo_deg)
     seed = seed if seed is not None else policy.seed if policy.seed is not None else 0
     n = episodes or suite.episodes
-    wanted = [(env, scene) for env, scene in suite.pairs if not envs or env in envs]
-    left_out = sorted({env for env, _ in wanted if BACKENDS[env] not in policy.backends})
-    if len(left_out) == len({env for env, _ in wanted}):
+    wanted = [(env, scene, n) for env, scene in suite.pairs] + [
+        (env, EDGE_PREFIX + case, EDGE_CASES[case].count) for env, case in suite.edge_cases]
+    wanted = [(env, scene, count) for env, scene, count in wanted if not envs or env in envs]
+    left_out = sorted({env for env, _, _ in wanted if BACKENDS[env] not in policy.backends})
+    if len(left_out) == len({env for env, _, _ in wanted}):
         raise ConfigError(f"POLICY {policy_text}: runs on no env of the benchmark ({', '.join(left_out)}); allowed: --envs of its backends")
     policy_key = content_key(policy.identity)
-    pairs = [Pair(policy_text, name, sb3_class, env, scene, n, suite.seed_base, suite.svo_deg, policy_key)
-             for env, scene in wanted if env not in left_out]  # fmt: skip
+    pairs = [Pair(policy_text, name, sb3_class, env, scene, count, suite.seed_base, suite.svo_deg, policy_key)
+             for env, scene, count in wanted if env not in left_out]  # fmt: skip
     identity = {"policy": policy.identity, "name": policy.name, "seed": seed}
     cell_key = content_key(identity)
     run_id = f"{suite.name}__{policy.name}__seed{seed}__{cell_key[:8]}"
@@ -141,8 +175,8 @@ def run_benchmark(
     for pair in pairs:  # every pair's config and spaces checked before any episode runs
         config = pair_config(policy, pair)
         policy.actor(resolved_env_config(pair.env_id, config))
-        record = {"cell_key": cell_key, "run_id": run_id, "env_id": pair.env_id, "scene": scene_identity(pair.env_id, pair.scene, config),
-                  "episodes": n, "seed_base": suite.seed_base, "angles": [suite.svo_deg], "rows": []}  # fmt: skip
+        record = {"cell_key": cell_key, "run_id": run_id, "env_id": pair.env_id, "scene": pair_scene(pair, config)[0],
+                  "episodes": pair.episodes, "seed_base": suite.seed_base, "angles": [suite.svo_deg], "rows": []}  # fmt: skip
         evaluations[pair] = with_source(record, suite.name)
     store = ResultsStore.open(ensure_writable(out), "evaluations")
     try:
@@ -159,6 +193,7 @@ def run_benchmark(
         store.begin_invocation({"benchmark": {"policy": policy_text, "name": policy.name, "seed": seed, "identity": identity,
                                               "suite": asdict(suite), "envs": envs or [], "episodes": n}}, command)  # fmt: skip
         progress(f"hcdqn benchmark: {policy.name} on {suite.name}, {len(pairs)} env-scene pairs x {n} episodes"
+                 + (" (edge cases: their scripted ones)" if any(p.edge_case for p in pairs) else "")
                  + (f" ({len(pairs) - len(todo)} already in {out})" if len(todo) < len(pairs) else "")
                  + (f"; left out: {', '.join(left_out)} (not its backend)" if left_out else ""))  # fmt: skip
         for pair, metrics in played(todo, workers):

@@ -64,16 +64,23 @@ def act_in_blocks(act: Callable[..., np.ndarray], block: int, *columns: np.ndarr
     return np.concatenate([act(*(p[i : i + block] for p in padded)) for i in range(0, rows, block)])[:n]
 
 
-def play_episodes(act: Act, envs: list[gym.Env], episodes: int, seed_base: int) -> list[dict]:
-    """The metrics of `episodes` greedy episodes (episode i: seed `seed_base` + i), in episode order,
-    played on `envs` in lockstep: each env takes the next episode when it finishes one, and
-    `act(episode indices, observations)` acts for the episodes still going, in one call."""
+def play_episodes(act: Act, envs: list[gym.Env], episodes: int, seed_base: int, options: list[dict] | None = None) -> list[dict]:
+    """The metrics of `episodes` greedy episodes (episode i: seed `seed_base` + i, and reset
+    options `options[i]` if given), in episode order, played on `envs` in lockstep: each env takes
+    the next episode when it finishes one, and `act(episode indices, observations)` acts for the
+    episodes still going, in one call."""
     if episodes and not envs:
         raise ValueError("play_episodes needs at least one env")
+    if options is not None and len(options) != episodes:
+        raise ValueError(f"play_episodes got {len(options)} reset options for {episodes} episodes")
+
+    def reset(env: gym.Env, i: int) -> np.ndarray:
+        return env.reset(seed=seed_base + i, options=options[i] if options is not None else None)[0]
+
     playing, obs, results = [], [], {}
     for env in envs[:episodes]:
         playing.append(len(playing))
-        obs.append(env.reset(seed=seed_base + playing[-1])[0])
+        obs.append(reset(env, playing[-1]))
     slots = list(range(len(playing)))  # the envs still playing
     following = len(playing)
     while slots:
@@ -86,7 +93,7 @@ def play_episodes(act: Act, envs: list[gym.Env], episodes: int, seed_base: int) 
                 results[playing[k]] = info["metrics"]
                 if following < episodes:
                     playing[k], following = following, following + 1
-                    obs[k] = envs[k].reset(seed=seed_base + playing[k])[0]
+                    obs[k] = reset(envs[k], playing[k])
                 else:
                     slots.remove(k)
     return [results[i] for i in range(episodes)]

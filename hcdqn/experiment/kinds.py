@@ -97,6 +97,10 @@ class AgentKind:
         """Its policy, saved in `folder` (whose run.json is `info`)."""
         raise NotImplementedError
 
+    def saved_files(self, folder: CellFolder) -> list:
+        """The files its trained policy is saved in (none yet: not trained)."""
+        return [f for f in (folder.evaluated_checkpoint, folder.qtable) if f.exists()]
+
     def policy_in(self, policy, resolved: dict):
         """`policy` reading the env config `resolved` it is evaluated in."""
         return policy

@@ -128,7 +128,9 @@ def load_policy(text: str, name: str | None = None, sb3_class: str | None = None
 def rule_policy(rule: str) -> BenchmarkPolicy:
     if rule not in RULES:
         raise ConfigError(f"POLICY rule:{rule} is invalid; allowed: rule:{', rule:'.join(RULES)}")
-    return BenchmarkPolicy(rule, {"form": "rule", "rule": rule}, lambda resolved: RULES[rule](resolved).act, in_blocks=False)
+    classes = [c for c in RULES[rule].__mro__ if c is not object]
+    source = hashlib.sha256("".join(map(inspect.getsource, classes)).encode()).hexdigest()  # a changed rule is another policy
+    return BenchmarkPolicy(rule, {"form": "rule", "rule": rule, "source": source}, lambda resolved: RULES[rule](resolved).act, in_blocks=False)
 
 
 def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
@@ -138,12 +140,12 @@ def cell_policy(path: Path, svo_deg: float) -> BenchmarkPolicy:
         raise ConfigError(f"POLICY {path}: a folder without run.json; allowed: {FORMS}")
     info = folder.info(tuple(AGENT_KINDS))
     kind = agent_kind(info["cell"]["agent"])
-    if kind.learns and not folder.evaluated_checkpoint.exists() and not folder.qtable.exists():
+    if kind.learns and not kind.saved_files(folder):
         raise ConfigError(f"POLICY {path}: the cell has no trained network or table; allowed: a cell that finished training")
     # its interface (the suite's world, reward and risk are every policy's)
     sections = {k: v for k, v in agent_sections(info.get("config", info["task_config"])).items() if k in INTERFACE_SECTIONS}
     saved = kind.load(folder, info)
-    files = [f for f in (folder.run_json, folder.evaluated_checkpoint, folder.qtable) if f.exists()]
+    files = [folder.run_json, *kind.saved_files(folder)]
 
     def make_actor(resolved: dict) -> Actor:
         policy = kind.policy_in(saved, resolved)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import multiprocessing
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import pandas as pd
 import torch
@@ -159,15 +159,14 @@ def run_benchmark(
     policy = load_policy(policy_text, name, sb3_class, suite.svo_deg)
     seed = seed if seed is not None else policy.seed if policy.seed is not None else 0
     n = episodes or suite.episodes
-    wanted = [(env, scene, n) for env, scene in suite.pairs] + [
-        (env, EDGE_PREFIX + case, EDGE_CASES[case].count) for env, case in suite.edge_cases]
-    wanted = [(env, scene, count) for env, scene, count in wanted if not envs or env in envs]
-    left_out = sorted({env for env, _, _ in wanted if BACKENDS[env] not in policy.backends})
-    if len(left_out) == len({env for env, _, _ in wanted}):
+    wanted = [(env, scene) for env, scene in suite_pairs(suite) if not envs or env in envs]
+    left_out = sorted({env for env, _ in wanted if BACKENDS[env] not in policy.backends})
+    if len(left_out) == len({env for env, _ in wanted}):
         raise ConfigError(f"POLICY {policy_text}: runs on no env of the benchmark ({', '.join(left_out)}); allowed: --envs of its backends")
     policy_key = content_key(policy.identity)
-    pairs = [Pair(policy_text, name, sb3_class, env, scene, count, suite.seed_base, suite.svo_deg, policy_key)
-             for env, scene, count in wanted if env not in left_out]  # fmt: skip
+    pairs = [Pair(policy_text, name, sb3_class, env, scene, n, suite.seed_base, suite.svo_deg, policy_key)
+             for env, scene in wanted if env not in left_out]  # fmt: skip
+    pairs = [replace(p, episodes=p.edge_case.count) if p.edge_case else p for p in pairs]  # an edge case plays its whole grid
     identity = {"policy": policy.identity, "name": policy.name, "seed": seed}
     cell_key = content_key(identity)
     run_id = f"{suite.name}__{policy.name}__seed{seed}__{cell_key[:8]}"

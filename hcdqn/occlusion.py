@@ -22,6 +22,8 @@ a car that does not slow for what it cannot see.
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -83,15 +85,58 @@ def hidden_pedestrians(snapshot) -> frozenset[str]:
     return snapshot.hidden
 
 
+def shadow(s: float, lat: float, box: Box) -> tuple[float, float] | None:
+    """The driver's eye positions along the route, ``es`` (its lat fixed at ``DRIVER_LEFT_M``), from
+    which `box` hides the point (`s`, `lat`): an interval, as ``sees`` decides it, or None.
+
+    On the segment from the point to the eye, lat(t) = lat + t (DRIVER_LEFT_M - lat) for t in [0, 1]
+    does not depend on es: it lies within the car's width for t in [t0, t1]. There s(t) - s =
+    t (es - s) must fall within the car's length, [a, b] relative to s: es - s in [a/t, b/t] for some
+    t in [t0, t1], a union of intervals that is one interval."""
+    if lat == DRIVER_LEFT_M:  # a segment along the route (no waiting place lies there)
+        if not box.lat_min <= lat <= box.lat_max:
+            return None
+        return (box.s_min, math.inf) if s < box.s_min else (-math.inf, box.s_max) if s > box.s_max else (-math.inf, math.inf)
+    d = DRIVER_LEFT_M - lat
+    t0, t1 = sorted(((box.lat_min - lat) / d, (box.lat_max - lat) / d))
+    t0, t1 = max(t0, 0.0), min(t1, 1.0)
+    if t0 > t1:
+        return None  # the segment never reaches the car's width
+    a, b = box.s_min - s, box.s_max - s
+    if t0 > 0.0:
+        return s + min(a / t0, a / t1), s + max(b / t0, b / t1)
+    if a <= 0.0 <= b:
+        return -math.inf, math.inf  # the point lies within the car
+    return (s + a / t1, math.inf) if a > 0.0 else (-math.inf, s + b / t1)
+
+
+@functools.lru_cache(maxsize=64)
+def curb_shadows(boxes: tuple[Box, ...], crosswalk: tuple[float, float], curb_lats: tuple[float, ...]) -> tuple:
+    """Per waiting place of `crosswalk` (each curb at its near edge, centre and far edge), the
+    sorted, merged intervals of eye positions from which a parked car hides it: fixed for an
+    episode, so computed once, and a step only looks its eye position up."""
+    near, far = crosswalk
+    places = []
+    for lat in curb_lats:
+        for s in (near, (near + far) / 2, far):
+            merged: list[list[float]] = []
+            for lo, hi in sorted(span for box in boxes if (span := shadow(s, lat, box)) is not None):
+                if merged and lo <= merged[-1][1]:
+                    merged[-1][1] = max(merged[-1][1], hi)
+                else:
+                    merged.append([lo, hi])
+            places.append(tuple((lo, hi) for lo, hi in merged))
+    return tuple(places)
+
+
 def hidden_curb(snapshot, crosswalk: tuple[float, float] | None) -> float:
     """The share of `crosswalk`'s waiting places (each curb at its near edge, centre and far edge)
     hidden from the driver; 0 without parked cars or a crosswalk ahead."""
     if not snapshot.occluders or crosswalk is None or not snapshot.curb_lats:
         return 0.0
-    near, far = crosswalk
-    front, boxes = snapshot.ego.s, snapshot.occluders
-    places = [(s, lat) for lat in snapshot.curb_lats for s in (near, (near + far) / 2, far)]
-    return sum(not sees(front, s, lat, boxes) for s, lat in places) / len(places)
+    places = curb_shadows(tuple(snapshot.occluders), tuple(crosswalk), tuple(snapshot.curb_lats))
+    eye = snapshot.ego.s - DRIVER_BACK_M
+    return sum(any(lo <= eye <= hi for lo, hi in spans) for spans in places) / len(places)
 
 
 def park_cars(rng: np.random.Generator, config: dict, near_edge: float, curb_lats: tuple[float, float],

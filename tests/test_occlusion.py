@@ -4,6 +4,7 @@ hidden steps, the rules' caution, and checkpoints of the observation layout befo
 
 import itertools
 import json
+from types import SimpleNamespace as Namespace
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +20,8 @@ from hcdqn.occlusion import (
     DRIVER_LEFT_M,
     LINE_CLEARANCE_M,
     Box,
+    curb_shadows,
+    hidden_curb,
     park_cars,
     sees,
 )
@@ -57,6 +60,25 @@ def test_a_line_of_sight_is_blocked_only_by_a_car_it_passes_through():
     assert DRIVER_LEFT_M == 0.35 and opens == pytest.approx(105.6)  # (117 - e) 2.7 = (120 - e) 2.2, e = 103.8 the eye's s
     assert not sees(opens - 0.01, 120.0, -2.35, [last]) and sees(opens + 0.01, 120.0, -2.35, [last])
 
+
+def test_hidden_curb_looks_up_what_the_line_of_sight_decides():
+    """The waiting places' shadows, computed once per episode, agree with ``sees`` at every eye position."""
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        boxes = []
+        for _ in range(rng.integers(0, 8)):
+            s, lat = rng.uniform(0.0, 120.0), rng.uniform(-8.0, 8.0)
+            boxes.append(Box(s, s + rng.uniform(0.5, 6.0), lat, lat + rng.uniform(0.3, 3.0)))
+        near = rng.uniform(60.0, 140.0)
+        crosswalk, curbs = (near, near + rng.uniform(2.0, 8.0)), (rng.uniform(-7.0, -1.0), rng.uniform(1.5, 9.0))
+        if rng.random() < 0.1:
+            curbs = (curbs[0], DRIVER_LEFT_M)  # a place straight ahead of the eye
+        places = [(s, lat) for lat in curbs for s in (crosswalk[0], sum(crosswalk) / 2, crosswalk[1])]
+        for front in rng.uniform(-20.0, 160.0, size=20):
+            snapshot = Namespace(ego=Namespace(s=front), occluders=tuple(boxes), curb_lats=curbs)
+            expected = sum(not sees(front, s, lat, boxes) for s, lat in places) / len(places)
+            assert hidden_curb(snapshot, crosswalk) == expected
+    assert curb_shadows.cache_info().hits > 0  # looked up, not recomputed, along an episode
 
 @pytest.mark.parametrize("seed", range(20))
 def test_parked_cars_keep_clear_of_every_crossing_line(seed):

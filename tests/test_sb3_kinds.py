@@ -48,6 +48,15 @@ def test_sb3_agents_train_log_evaluate_and_benchmark_like_hcdqns(tmp_path):
     assert len(summary) == 8 and set(summary["agent"]) == {cell.name}  # the cell is a policy of hcdqn benchmark too
 
 
+def test_sb3_training_reports_its_steps_to_the_progress_bar_once(tmp_path):
+    from hcdqn.experiment.cell import run_cell
+
+    reported = []
+    cell = spec(["sb3-dqn"], steps=2500).expand()[0]
+    run_cell(cell, spec(["sb3-dqn"], steps=2500), tmp_path, progress=reported.append)
+    assert reported == [1000, 1000]  # the steps since the last call, as tqdm's update takes them
+
+
 def test_the_same_seed_gives_the_same_sb3_training(tmp_path):
     for name in ("a", "b"):
         run_experiment(spec(["sb3-dqn"], steps=400, sb3_dqn={"learning_starts": 100}), tmp_path / name, show_progress=False)

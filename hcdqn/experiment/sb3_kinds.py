@@ -122,7 +122,7 @@ class SB3Kind(AgentKind):
         class EpisodeLogger(BaseCallback):
             """Every finished training episode to the cell's training log; the step count to `progress`."""
 
-            episodes = 0
+            episodes = reported = 0
 
             def _on_step(self) -> bool:
                 for info, done in zip(self.locals["infos"], self.locals["dones"]):
@@ -131,8 +131,9 @@ class SB3Kind(AgentKind):
                         metrics = info["metrics"]
                         log(EpisodeLog(self.num_timesteps, self.episodes, float(info["episode"]["r"]), int(metrics["collision"]),
                                        int(info["episode"]["l"]), math.nan, math.nan, math.nan, metrics))  # fmt: skip
-                if progress and self.num_timesteps % 1000 == 0:
-                    progress(self.num_timesteps)
+                if progress and self.num_timesteps - self.reported >= 1000:  # progress takes the steps since its last call
+                    progress(self.num_timesteps - self.reported)
+                    self.reported = self.num_timesteps
                 return True
 
         return EpisodeLogger()

@@ -54,7 +54,7 @@ def test_sb3_training_reports_its_steps_to_the_progress_bar_once(tmp_path):
     reported = []
     cell = spec(["sb3-dqn"], steps=2500).expand()[0]
     run_cell(cell, spec(["sb3-dqn"], steps=2500), tmp_path, progress=reported.append)
-    assert reported == [1000, 1000]  # the steps since the last call, as tqdm's update takes them
+    assert reported == [1000, 1000, 500]  # the steps since the last call, as tqdm's update takes them
 
 
 def test_the_same_seed_gives_the_same_sb3_training(tmp_path):

@@ -136,6 +136,10 @@ class SB3Kind(AgentKind):
                     self.reported = self.num_timesteps
                 return True
 
+            def _on_training_end(self) -> None:
+                if progress and self.num_timesteps > self.reported:
+                    progress(self.num_timesteps - self.reported)
+
         return EpisodeLogger()
 
     def saved_files(self, folder) -> list:

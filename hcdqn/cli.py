@@ -71,6 +71,8 @@ def _add_cell_options(p: argparse.ArgumentParser, *, one_cell: bool, svo_default
     p.add_argument("--scene", "--scenario", default=None, help="a scene to train on (a name in scenarios/, e.g. train_mix, or a TOML path); "
                    "its keys go over the env's default (default: the env's default scene)")  # fmt: skip
     p.add_argument("--eval-scenes", "--eval-scenarios", default=None, help="scenes to evaluate on, comma-separated (default: the training scene)")
+    p.add_argument("--also-train-on", default=None, help="envs each DQN, dqn-svo or PQN also trains on, comma-separated; its "
+                   "num_envs vector envs take them in turn with its own (default: none)")  # fmt: skip
     p.add_argument("--dqn", default=None, metavar="KEY=VALUE,...",
                    help="DQN hyperparameters over the defaults, e.g. encoder=mlp,n_steps=3 (values in TOML syntax; default: none)")  # fmt: skip
     p.add_argument("--dqn-svo", default=None, metavar="KEY=VALUE,...",
@@ -195,6 +197,7 @@ def _spec_from_flags(args, name: str):
         eval_episodes=args.episodes,
         train_scene=args.scene or "",
         eval_scenes=_list(args.eval_scenes or ""),
+        also_train_on=_list(args.also_train_on or ""),
         dqn=key_values(args.dqn, "--dqn"),
         dqn_svo=key_values(args.dqn_svo, "--dqn-svo"),
         pqn=key_values(args.pqn, "--pqn"),

@@ -152,6 +152,47 @@ def test_per_env_hyperparameters_apply_to_that_envs_cells_under_a_variants(tmp_p
     assert tuple(agent.cfg.hidden_sizes) == (16,)
 
 
+def test_also_train_on_mixes_the_envs_of_one_learner_and_is_part_of_its_content(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from hcdqn.engines import run_experiment
+    from hcdqn.experiment import ExperimentSpec, kinds
+
+    plain = ExperimentSpec(agents=["dqn", "yield"], svo=[45.0], train_steps=600, eval_episodes=2, validation_episodes=3,
+                           validation_interval=300, dqn={"num_envs": 2, "train_freq": 1, "learning_starts": 100})  # fmt: skip
+    both = ExperimentSpec(**{**plain.__dict__, "also_train_on": ["sumo-crosswalk-v0"]})
+    dqn, rule = both.expand()
+    assert dqn.train_envs == ("crosswalk-v0", "sumo-crosswalk-v0") and dqn.eval_envs == dqn.train_envs
+    assert rule.also_train_on == () and rule.key == plain.expand()[1].key  # a rule trains on nothing
+    assert "also_train_on" not in plain.cell_content(plain.expand()[0])  # the cells of before keep their keys
+    assert both.cell_content(dqn)["also_train_on"][0]["env_id"] == "sumo-crosswalk-v0" and dqn.key != plain.expand()[0].key
+    assert dqn.run_id.startswith("crosswalk-v0+sumo-crosswalk-v0__dqn__svo45__seed0__")
+    assert kinds.split(3, 2) == [2, 1]
+
+    built = []
+    real = kinds.make_vector_env
+    monkeypatch.setattr(kinds, "make_vector_env", lambda fns, **kw: built.append([f.args[0] for f in fns]) or real(fns, **kw))
+    validations = []
+    real_play = kinds.play_episodes
+    monkeypatch.setattr(kinds, "play_episodes", lambda act, envs, n, base: validations.append((type(envs[0].unwrapped).__name__, n, base))
+                        or real_play(act, envs, n, base))  # fmt: skip
+    run_experiment(both, tmp_path, show_progress=False)
+    assert built == [["crosswalk-v0", "sumo-crosswalk-v0"]]
+    (home, n, base), (other, m, other_base) = validations[:2]  # each validation: 2 episodes here, 1 there, on seeds that follow
+    assert (n, m, other_base - base) == (2, 1, 2) and home != other
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
+    assert sorted(episodes.groupby(["agent", "env_id"]).size().items()) == [
+        (("dqn", "crosswalk-v0"), 2), (("dqn", "sumo-crosswalk-v0"), 2), (("yield", "crosswalk-v0"), 2)]  # fmt: skip
+    with pytest.raises(Exception, match="dqn.num_envs = 3 is invalid with also_train_on; allowed: a multiple of 2"):
+        ExperimentSpec(**{**both.__dict__, "dqn": {"num_envs": 3}})
+    with pytest.raises(Exception, match="also_train_on is invalid for agent 'qlearning'; allowed: it with dqn, dqn-svo, pqn only"):
+        ExperimentSpec(**{**both.__dict__, "agents": ["qlearning"]})
+    with pytest.raises(Exception, match="also_train_on = \\['crosswalk-v0'\\] is invalid; allowed: envs not in envs"):
+        ExperimentSpec(**{**both.__dict__, "also_train_on": ["crosswalk-v0"]})
+    with pytest.raises(Exception, match="also_train_on: sumo-intersection-v0 in the training scene: crosswalk.position_m = 60 is invalid"):
+        ExperimentSpec(**{**both.__dict__, "also_train_on": ["sumo-intersection-v0"], "train_scene": "near_crosswalk"})
+
+
 def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_return():
     from hcdqn.experiment import ExperimentSpec
 

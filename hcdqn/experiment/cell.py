@@ -42,7 +42,10 @@ def run_cell(
     resolved = resolved_env_config(cell.env_id, runs_in)
     run_info = {"cell": asdict(cell), "run_id": cell.run_id, "cell_key": cell.key, "train_scene": scene_name(spec.train_scene_of(cell.variant)),
                 "task_config": task_config(resolved), "config": config}  # fmt: skip
-    job = Training(cell, spec, runs_in, resolved, folder, run_info, progress, resume, device)
+    also = {env_id: env_config(env_id, spec.training_overrides(cell.variant), cell.svo_deg) for env_id in cell.also_train_on}
+    if also:
+        run_info["also_train_configs"] = also
+    job = Training(cell, spec, runs_in, resolved, folder, run_info, progress, resume, device, tuple(map(kind.env_config, also.values())))
     policy, training_rows = kind.train(job)
     folder.write_info(run_info)
     evaluations, seed_base = [], EPISODE_SEED_BASES[spec.episode_seeds]

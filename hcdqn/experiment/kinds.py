@@ -53,9 +53,15 @@ class Training:
     progress: Callable[[int], None] | None = None
     resume: bool = False
     device: str = "cpu"
+    also_configs: tuple[dict, ...] = ()  # the env config of each env of ``cell.also_train_on``
 
     def env_factory(self) -> Callable:
         return functools.partial(make_env, self.cell.env_id, self.config)
+
+    def env_factories(self) -> list[Callable]:
+        """One env factory per training env: the cell's own, then each of ``also_train_on``."""
+        configs = (self.config, *self.also_configs)
+        return [functools.partial(make_env, env_id, config) for env_id, config in zip(self.cell.train_envs, configs)]
 
 
 class AgentKind:
@@ -66,6 +72,7 @@ class AgentKind:
     backends: ClassVar[tuple[str, ...]] = ("highway", "sumo")
     sections: ClassVar[tuple[str, ...]] = ()  # the spec tables of its hyperparameters, applied in turn
     q_network: ClassVar[bool] = False  # its policy has ``q_values(observations)`` (at its angle: ``at_angle``)
+    vector_training: ClassVar[bool] = False  # trains on a vector env, which may mix envs (spec ``also_train_on``)
 
     def config(self, spec: ExperimentSpec, cell: Cell) -> Settings | None:
         """Its resolved hyperparameters for `cell` (None for a kind without any)."""
@@ -81,8 +88,11 @@ class AgentKind:
 
     def check(self, spec: ExperimentSpec, cell: Cell) -> None:
         """Refuse a cell this kind cannot run (one line)."""
-        for env_id in (cell.env_id, *cell.eval_envs):
+        for env_id in (*cell.train_envs, *cell.eval_envs):
             self.check_env(env_id)
+        if cell.also_train_on and not self.vector_training:
+            kinds = ", ".join(name for name, kind in AGENT_KINDS.items() if kind.vector_training)
+            raise ConfigError(f"also_train_on is invalid for agent {self.name!r}; allowed: it with {kinds} only, or an experiment without it")
 
     def check_env(self, env_id: str) -> None:
         if BACKENDS[env_id] not in self.backends:
@@ -195,7 +205,7 @@ class QLearningKind(AgentKind):
 
 
 class DQNKind(AgentKind):
-    name, learns, sections, q_network = "dqn", True, ("dqn",), True
+    name, learns, sections, q_network, vector_training = "dqn", True, ("dqn",), True, True
     agent_class: ClassVar[type[DQNAgent]] = DQNAgent
     config_class: ClassVar[type[DQNConfig]] = DQNConfig
     trainer: ClassVar[Callable] = staticmethod(train)  # hcdqn.agents.dqn.train's signature
@@ -213,6 +223,15 @@ class DQNKind(AgentKind):
         if spec.validation_episodes and spec.validation_selection != "fixed":  # fixed, the rule before, keeps its cells' content
             validation.append(spec.validation_selection)
         return {self.record: asdict(self.config(spec, cell)), "validation": validation}
+
+    def check(self, spec, cell) -> None:
+        super().check(spec, cell)
+        num_envs, envs = self.config(spec, cell).num_envs, len(cell.train_envs)
+        if num_envs % envs:
+            raise ConfigError(
+                f"{self.record}.num_envs = {num_envs} is invalid with also_train_on; allowed: a multiple of {envs}, the envs "
+                f"it trains on ({', '.join(cell.train_envs)}), so that each takes as many vector envs"
+            )
 
     def train(self, job: Training):
         cell, spec, folder = job.cell, job.spec, job.folder
@@ -233,21 +252,27 @@ class DQNKind(AgentKind):
         if job.progress and agent:
             job.progress(agent.step)
         # libsumo runs one simulation per process: one SUMO training env runs here and the validation
-        # env in a subprocess; several SUMO training envs run in subprocesses and the validation env here
-        sumo = BACKENDS[cell.env_id] == "sumo"
-        make = job.env_factory()
+        # envs in subprocesses; several training envs with a SUMO one run in subprocesses, and then
+        # the first SUMO validation env here and any other in a subprocess
+        makes = job.env_factories()
+        vector = [makes[i % len(makes)] for i in range(cfg.num_envs)]
+        sumo = any(BACKENDS[env_id] == "sumo" for env_id in cell.train_envs)
         with contextlib.ExitStack() as cleanup:  # every env closed, and the log, whatever fails first
             cleanup.callback(log.close)
-            envs = make_vector_env([make] * cfg.num_envs, asynchronous=sumo and cfg.num_envs > 1)
+            envs = make_vector_env(vector, asynchronous=sumo and cfg.num_envs > 1)
             cleanup.callback(envs.close)
             validate = None
             if spec.validation_episodes:
-                if sumo:
-                    validation_envs = [SubprocessEnv(make) if cfg.num_envs == 1 else make()]
-                else:
-                    validation_envs = [make() for _ in range(min(VALIDATION_ENVS, spec.validation_episodes))]
-                for env in validation_envs:
-                    cleanup.callback(env.close)
+                in_process = cfg.num_envs > 1
+                validation_envs = []
+                for env_id, make, episodes in zip(cell.train_envs, makes, split(spec.validation_episodes, len(makes))):
+                    if BACKENDS[env_id] == "sumo":
+                        validation_envs.append([make() if in_process else SubprocessEnv(make)])
+                        in_process = False
+                    else:
+                        validation_envs.append([make() for _ in range(min(VALIDATION_ENVS, episodes))])
+                    for env in validation_envs[-1]:
+                        cleanup.callback(env.close)
                 validate = functools.partial(self.validate, envs=validation_envs, spec=spec, cell=cell)
             if agent is None:
                 agent = self.agent_class(envs.single_observation_space, envs.single_action_space, cfg, job.device)
@@ -260,12 +285,16 @@ class DQNKind(AgentKind):
         job.run_info["best_validation_score"] = list(policy.best_score or ())
         return (self.agent_class.load(best, device=job.device) if best != folder.checkpoint else policy), log.rows
 
-    def validate(self, agent: DQNAgent, episode_set: int, envs: list, spec: ExperimentSpec, cell: Cell) -> tuple:
-        """Its score on validation episode set `episode_set`, played on `envs` in lockstep; the
-        episodes take the cell's angles in turn."""
+    def validate(self, agent: DQNAgent, episode_set: int, envs: list[list], spec: ExperimentSpec, cell: Cell) -> tuple:
+        """Its score on validation episode set `episode_set`, split over the training envs (one
+        list of envs each, played in lockstep); the episodes take the cell's angles in turn."""
         angles = np.array([cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)])
         seed_base = validation_seed_base(episode_set, len(angles))
-        episodes = play_episodes(lambda playing, obs: self.act(agent, obs, angles[playing]), envs, len(angles), seed_base)
+        episodes, first = [], 0
+        for env_envs, count in zip(envs, split(len(angles), len(envs))):
+            played = angles[first:first + count]
+            episodes += play_episodes(lambda playing, obs: self.act(agent, obs, played[playing]), env_envs, count, seed_base + first)
+            first += count
         return spec.score(episodes, [svo_mix(m["return_ego"], m["return_ped"], a) for m, a in zip(episodes, angles)])
 
     def load(self, folder, info, observation_space=None, action_space=None):
@@ -307,6 +336,11 @@ class PQNKind(DQNKind):
     name, sections, record = "pqn", ("pqn",), "pqn"
     agent_class, config_class = PQNAgent, PQNConfig
     trainer = staticmethod(train_pqn)
+
+
+def split(total: int, parts: int) -> list[int]:
+    """`total` in `parts` counts as equal as they go, the larger ones first."""
+    return [total // parts + (i < total % parts) for i in range(parts)]
 
 
 AGENT_KINDS: dict[str, AgentKind] = {}

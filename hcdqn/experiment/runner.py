@@ -37,6 +37,8 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     recorded_spec = asdict(spec)
     if spec.validation_selection == "fixed":  # the rule before the key existed: folders of then still resume
         del recorded_spec["validation_selection"]
+    if not spec.also_train_on:  # likewise
+        del recorded_spec["also_train_on"]
     return {"spec": recorded_spec, "cells": cells, "env_configs": envs, "agents": agents}
 class ExperimentRunner:
     """Runs cells (inline or in worker processes) and commits each one's records to the folder's

@@ -47,20 +47,20 @@ def evaluate_run(
     saved = info["cell"]
     kind = agent_kind(saved["agent"])
     cell = Cell(saved["env_id"], saved["agent"], float(saved["svo_deg"]), int(saved["seed"]), (env_id,), saved.get("variant", ""),
-                tuple(saved.get("eval_svo", ())), key=info.get("cell_key") or content_key(info))  # fmt: skip
+                tuple(saved.get("eval_svo", ())), tuple(saved.get("also_train_on", ())), key=info.get("cell_key") or content_key(info))  # fmt: skip
     kind.check_env(env_id)
-    trained = info.get("config", info["task_config"])
+    trained = info.get("also_train_configs", {}).get(env_id) or info.get("config", info["task_config"])  # its config where it trained
     trained_in = info.get("train_scene", DEFAULT_SCENE)
-    if not scene and env_id != cell.env_id and trained_in != DEFAULT_SCENE:
+    if not scene and env_id not in cell.train_envs and trained_in != DEFAULT_SCENE:
         raise ConfigError(
-            f"--scene is needed to evaluate a cell trained in scene '{trained_in}' on {cell.env_id} on {env_id}; allowed: "
+            f"--scene is needed to evaluate a cell trained in scene '{trained_in}' on {'+'.join(cell.train_envs)} on {env_id}; allowed: "
             f"--scene naming a scene of {env_id} (a training scene does not carry over to another env)"
         )
     scene_file = scene
     if scene_file:
         task, scene = with_scene(agent_sections(trained), scene_file, env_id), scene_name(scene_file)
     else:
-        task, scene = (trained if env_id == cell.env_id else info["task_config"]), trained_in
+        task, scene = (trained if env_id in cell.train_envs else info["task_config"]), trained_in
     resolved = resolved_env_config(env_id, kind.env_config(env_config(env_id, task, cell.svo_deg)))
     torch.set_num_threads(1)  # hcdqn's default: one thread per process
     policy = kind.load(folder, info, observation_space(resolved), action_space(resolved))

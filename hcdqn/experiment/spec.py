@@ -54,6 +54,7 @@ class Cell:
     eval_envs: tuple[str, ...] = ()
     variant: str = ""  # a named set of hyperparameter overrides (spec ``variants``)
     eval_svo: tuple[float, ...] = ()  # an all-angle cell's angles (its rows); svo_deg is the first
+    also_train_on: tuple[str, ...] = ()  # envs its vector envs take in turn with env_id (spec ``also_train_on``)
     key: str = field(default="", compare=False)  # its content's hash (ExperimentSpec.cell_content)
 
     @property
@@ -66,14 +67,19 @@ class Cell:
         return self.eval_svo or (self.svo_deg,)
 
     @property
+    def train_envs(self) -> tuple[str, ...]:
+        """The envs it trains on: its own, then ``also_train_on``."""
+        return (self.env_id, *self.also_train_on)
+
+    @property
     def run_id(self) -> str:
-        """Its name: readable, and unique by content (the key's first 8 hex digits)."""
+        """Its name: readable (its training envs joined by +), and unique by content (the key's first 8 hex digits)."""
         angle = "" if agent_kind(self.agent).all_angles else f"__svo{self.svo_deg:g}"
-        return f"{self.env_id}__{self.label}{angle}__seed{self.seed}" + (f"__{self.key[:8]}" if self.key else "")
+        return f"{'+'.join(self.train_envs)}__{self.label}{angle}__seed{self.seed}" + (f"__{self.key[:8]}" if self.key else "")
 
     def label_on(self, env_id: str) -> str:
         """The agent column of its episodes on `env_id`: ``dqn<-crosswalk-v0`` where it was trained elsewhere."""
-        return self.label if env_id == self.env_id else f"{self.label}<-{self.env_id}"
+        return self.label if env_id in self.train_envs else f"{self.label}<-{'+'.join(self.train_envs)}"
 
     def episode_rows(self, env_id: str, results: list[dict], svo_deg: float, run_id: str | None = None,
                      scene: str = DEFAULT_SCENE) -> list[dict]:  # fmt: skip
@@ -102,6 +108,9 @@ class ExperimentSpec(Settings):
     train_steps: int = setting(20_000, "int", 0)
     eval_episodes: int = setting(100, "int", 1)
     eval_envs: list[str] = setting([], "strs", help="empty: evaluate on the training env")
+    also_train_on: list[str] = setting([], "strs", help="DQN, dqn-svo and PQN: envs each learning cell also trains on, in its "
+                                       "training scene; its vector envs take its own env and these in turn, and its validation "
+                                       "episodes are split over them")  # fmt: skip
     cells: list[dict] = setting([], "tables", help="explicit cells instead of the product")
     scene: dict = setting({}, "table", help="config overrides for every env (over train_scene)")
     train_scene: str = setting("", "str", help="a scene file (a name in scenarios/ or a path) every cell trains on; empty: the env's default")
@@ -136,7 +145,7 @@ class ExperimentSpec(Settings):
         self._check_cells()
 
     def _check_lists(self) -> None:
-        for env_id in [*self.envs, *self.eval_envs]:
+        for env_id in [*self.envs, *self.eval_envs, *self.also_train_on]:
             if env_id not in ENV_IDS:
                 raise ConfigError(f"env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
         if not self.envs:
@@ -147,8 +156,11 @@ class ExperimentSpec(Settings):
                     raise ConfigError(f"{key} = [] is invalid; allowed: a non-empty list (or explicit cells)")
         for agent in self.agents + [c.get("agent", "") for c in self.cells]:
             agent_kind(agent)
-        for key in ("envs", "agents", "svo", "seeds", "eval_envs", "eval_scenes"):
+        for key in ("envs", "agents", "svo", "seeds", "eval_envs", "eval_scenes", "also_train_on"):
             _refuse_repeats(key, getattr(self, key))
+        both = next((e for e in self.also_train_on if e in self.envs), None)
+        if both:
+            raise ConfigError(f"also_train_on = {self.also_train_on!r} is invalid; allowed: envs not in envs ({both} is a training env already)")
 
     def _check_cell_tables(self) -> None:
         names = [v.get("name") for v in self.variants]
@@ -218,13 +230,21 @@ class ExperimentSpec(Settings):
                     "cell's angle comes from svo, --svo or cells)"
                 )
         trained_in = [s for s in (self.train_scene, *(v.get("train_scene", "") for v in self.variants)) if s]
-        elsewhere = [(a, b) for a in self.envs for b in self.eval_envs if a != b]
+        elsewhere = [(a, b) for a in self.envs for b in self.eval_envs if a != b and b not in self.also_train_on]
         if trained_in and elsewhere and not self.eval_scenes:
             raise ConfigError(
                 f"eval_envs: cells trained in scene '{trained_in[0]}' on {elsewhere[0][0]} evaluated on {elsewhere[0][1]} need "
                 "eval_scenes; allowed: eval_scenes naming the scenes to evaluate in (a training scene does not carry "
                 "over to another env)"
             )
+        for env_id in self.also_train_on:
+            for variant in ["", *(v["name"] for v in self.variants if v.get("train_scene"))]:
+                try:
+                    if self.train_scene_of(variant):
+                        with_scene({}, self.train_scene_of(variant), env_id)
+                    resolved_env_config(env_id, env_config(env_id, self.training_overrides(variant), 0.0))
+                except ConfigError as exc:
+                    raise ConfigError(f"also_train_on: {env_id} in the training scene: {exc}") from None
         for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
             for variant in ["", *(v["name"] for v in self.variants if v.get("train_scene"))]:
                 trained_on = self.train_scene_of(variant)
@@ -278,22 +298,27 @@ class ExperimentSpec(Settings):
             elif svo == angles[agent][0]:
                 runs.append((agent, svo, angles[agent], variants))
         cells = [
-            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id,), variant, eval_svo)
+            Cell(env_id, agent, svo, seed, tuple(self.eval_envs) or (env_id, *also), variant, eval_svo, also)
             for env_id in self.envs
             for agent, svo, eval_svo, variants in runs
             for variant in variants
             for seed in (self.seeds if agent_kind(agent).learns else self.seeds[:1])  # a rule is the same at every seed
+            for also in [tuple(self.also_train_on) if agent_kind(agent).learns else ()]
         ]
         return [replace(cell, key=content_key(self.cell_content(cell))) for cell in cells]
 
     def cell_content(self, cell: Cell) -> dict:
         """What defines a cell: its training env, agent, exact angle (an all-angle cell: its angles),
-        seed (learning agents), its kind's hyperparameters and its training scene's resolved keys.
-        Not its variant's name: two names for one content are one cell."""
+        seed (learning agents), its kind's hyperparameters and its training scene's resolved keys
+        (and each other env it trains on, with its keys there). Not its variant's name: two names
+        for one content are one cell."""
         kind = agent_kind(cell.agent)
-        scene = scene_keys(cell.env_id, kind.env_config(self.training_overrides(cell.variant)))
-        return {"env_id": cell.env_id, "agent": cell.agent, "svo_deg": float(cell.svo_deg), "angles": list(cell.angles),
-                "seed": cell.seed if kind.learns else None, "scene": scene, **kind.content(self, cell)}  # fmt: skip
+        overrides = kind.env_config(self.training_overrides(cell.variant))
+        content = {"env_id": cell.env_id, "agent": cell.agent, "svo_deg": float(cell.svo_deg), "angles": list(cell.angles),
+                   "seed": cell.seed if kind.learns else None, "scene": scene_keys(cell.env_id, overrides), **kind.content(self, cell)}  # fmt: skip
+        if cell.also_train_on:  # absent otherwise: the cells of before keep their keys
+            content["also_train_on"] = [{"env_id": e, "scene": scene_keys(e, overrides)} for e in cell.also_train_on]
+        return content
 
     def scenes(self) -> list[str]:
         """The scene files the spec names."""
@@ -323,13 +348,18 @@ class ExperimentSpec(Settings):
         return [(scene_name(s), with_scene(base, s, env_id)) for s in ([only] if only else self.eval_scenes)]
 
     def evaluations_of(self, cell: Cell) -> list[tuple[str, str, dict]]:
-        """(eval env, scene name, env config) of each evaluation of `cell`: on its training env,
-        its training config or each eval scene; on another env, its task's sections there."""
+        """(eval env, scene name, env config) of each evaluation of `cell`: on an env it trained on,
+        its training config there or each eval scene; on another env, its task's sections there."""
         kind = agent_kind(cell.agent)
-        config = env_config(cell.env_id, self.training_overrides(cell.variant), cell.svo_deg)
+        overrides = self.training_overrides(cell.variant)
+        config = env_config(cell.env_id, overrides, cell.svo_deg)
         task = task_config(resolved_env_config(cell.env_id, kind.env_config(config)))
+
+        def trained_config(eval_env: str) -> dict:
+            return env_config(eval_env, overrides, cell.svo_deg) if eval_env in cell.train_envs else task
+
         return [(eval_env, scene, scene_config) for eval_env in cell.eval_envs
-                for scene, scene_config in self.evaluation_scenes(config if eval_env == cell.env_id else task, eval_env, cell.variant)]  # fmt: skip
+                for scene, scene_config in self.evaluation_scenes(trained_config(eval_env), eval_env, cell.variant)]  # fmt: skip
 
     def overrides(self, cell: Cell, section: str) -> dict:
         """The hyperparameter overrides of `section` (a spec table such as "dqn") for `cell`: the

@@ -106,6 +106,12 @@ class Snapshot:
     hidden: frozenset[str] | None = None  # ids of pedestrians out of the driver's sight (``hcdqn.occlusion``)
     signal: SignalState | None = None  # the signal at the route's first crosswalk (``hcdqn.traffic_signal``)
 
+    def perceived_as(self, pedestrians: list[PedestrianState], hidden: frozenset[str] | None) -> Snapshot:
+        """This snapshot with the pedestrians the car perceives, and who of them was hidden: every
+        other field the same (``dataclasses.replace``, without its cost at every policy step)."""
+        return Snapshot(self.time_s, self.ego, pedestrians, self.crosswalks, self.route_length, self.collision,
+                        self.bystander_collisions, self.info, self.occluders, self.curb_lats, hidden, self.signal)  # fmt: skip
+
 
 def observation_space(config: dict) -> spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(ObservationLayout(config).size,), dtype=np.float32)

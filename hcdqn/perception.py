@@ -15,7 +15,6 @@ same scene gives without imperfect perception.
 from __future__ import annotations
 
 import collections
-import dataclasses
 
 import numpy as np
 
@@ -44,12 +43,12 @@ class Perception:
         then = self.past[0]  # latency_steps ago, or the episode's first snapshot
         shift = then.ego.s - snapshot.ego.s  # a pedestrian's lon then, seen from the bumper now
         peds = then.pedestrians
-        noise = (self.rng.normal(size=(len(peds), 4)) * self.scales).tolist()
-        missed = (self.rng.random(len(peds)) < self.miss).tolist()
+        noise = (self.rng.standard_normal((len(peds), 4)) * self.scales).tolist()
+        kept = (self.rng.random(len(peds)) >= self.miss).tolist()
         perceived = [
             PedestrianState(p.id, p.lon + shift + dl, p.lat + dt, p.v_lon + dv, p.v_lat + dw, p.heading_rel, p.state, p.wait_time_s)
-            for p, (dl, dt, dv, dw), lost in zip(peds, noise, missed)
-            if not lost
+            for p, (dl, dt, dv, dw), keep in zip(peds, noise, kept)
+            if keep
         ]
         # with parked cars, who was out of sight is decided on the true scene of then
-        return dataclasses.replace(snapshot, pedestrians=perceived, hidden=hidden_pedestrians(then))
+        return snapshot.perceived_as(perceived, hidden_pedestrians(then))

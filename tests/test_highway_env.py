@@ -95,6 +95,21 @@ def test_same_seed_same_trajectory():
     assert not np.array_equal(runs[0][:5], other[:5])
 
 
+def test_a_seeded_action_space_stays_seeded_across_resets():
+    """highway-env defines its spaces anew at every reset, which unseeded a seeded action_space,
+    and draws an action from it in reset."""
+    env = gym.make("crosswalk-v0", config={"duration_s": 1.0})
+    space = env.action_space
+    space.seed(5)
+    drawn = []
+    for seed in range(3):
+        env.reset(seed=seed)
+        drawn += [int(env.action_space.sample()) for _ in range(20)]
+    expected = gym.spaces.Discrete(6, seed=5)
+    assert env.action_space is space and drawn == [int(expected.sample()) for _ in range(60)]
+    assert env.observation_space == gym.make("crosswalk-v0").observation_space
+
+
 def test_rendered_frame_shows_the_zebra_crossing():
     env = gym.make("crosswalk-v0", render_mode="rgb_array", config={"ego": {"start_m": 100.0}})
     env.reset(seed=0)

@@ -87,3 +87,14 @@ def test_the_noisy_scene_changes_what_the_car_sees_not_what_happens(env_id):
         )  # asked twice: one draw
     finally:
         again.close()
+
+
+def test_a_perceived_snapshot_keeps_every_other_field_of_the_true_one():
+    import dataclasses
+
+    true = snapshot([ped(12.0, -3.0)])
+    values = {f.name: object() for f in dataclasses.fields(true)}  # a distinct value in every field
+    true = dataclasses.replace(true, **values)
+    seen = true.perceived_as(["perceived"], frozenset({"a"}))
+    assert {f.name for f in dataclasses.fields(true) if getattr(seen, f.name) is not getattr(true, f.name)} == {"pedestrians", "hidden"}
+    assert (seen.pedestrians, seen.hidden) == (["perceived"], frozenset({"a"}))

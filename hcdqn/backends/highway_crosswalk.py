@@ -410,10 +410,14 @@ class CrosswalkEnv(AbstractEnv):
         self.task = CrossingTask(self.scene)
 
     def define_spaces(self) -> None:
+        """highway-env calls this at every reset; the spaces stay the same objects while the config
+        gives equal ones, so that a seeded ``action_space`` stays seeded (and ``reset`` draws nothing
+        from it), as on any gymnasium env."""
         self.observation_type = SnapshotObservation(self)
         self.action_type = LongitudinalAction(self)
-        self.observation_space = self.observation_type.space()
-        self.action_space = self.action_type.space()
+        for name, space in (("observation_space", self.observation_type.space()), ("action_space", self.action_type.space())):
+            if getattr(self, name, None) != space:
+                setattr(self, name, space)
 
     # -- scene ---------------------------------------------------------------
     def _reset(self) -> None:
@@ -517,7 +521,12 @@ class CrosswalkEnv(AbstractEnv):
             self.configure(options["config"])  # highway-env's reset option, applied before the scene is drawn
             options = {k: v for k, v in options.items() if k != "config"}
         self._reset_options = options
-        return super().reset(seed=seed)
+        space, self.action_space = self.action_space, None  # highway-env's reset samples an action (unused) from a space of its own
+        try:
+            return super().reset(seed=seed)
+        finally:
+            if space is not None and space == self.action_space:
+                self.action_space = space
 
     def step(self, action):
         self.task.acceleration(action)  # a one-line error for an invalid action

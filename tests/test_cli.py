@@ -156,7 +156,7 @@ def test_also_train_on_mixes_the_envs_of_one_learner_and_is_part_of_its_content(
     import pandas as pd
 
     from hcdqn.engines import run_experiment
-    from hcdqn.experiment import ExperimentSpec, kinds
+    from hcdqn.experiment import ExperimentSpec, kinds, resolved_experiment
 
     plain = ExperimentSpec(agents=["dqn", "yield"], svo=[45.0], train_steps=600, eval_episodes=2, validation_episodes=3,
                            validation_interval=300, dqn={"num_envs": 2, "train_freq": 1, "learning_starts": 100})  # fmt: skip
@@ -181,16 +181,28 @@ def test_also_train_on_mixes_the_envs_of_one_learner_and_is_part_of_its_content(
     (home, n, base), (other, m, other_base) = validations[:2]  # each validation: 2 episodes here, 1 there, on seeds that follow
     assert (n, m, other_base - base) == (2, 1, 2) and home != other
     episodes = pd.read_csv(tmp_path / "episodes.csv")
+    joint = "dqn<-crosswalk-v0+sumo-crosswalk-v0"  # on either env: not a DQN of one env
     assert sorted(episodes.groupby(["agent", "env_id"]).size().items()) == [
-        (("dqn", "crosswalk-v0"), 2), (("dqn", "sumo-crosswalk-v0"), 2), (("yield", "crosswalk-v0"), 2)]  # fmt: skip
+        ((joint, "crosswalk-v0"), 2), ((joint, "sumo-crosswalk-v0"), 2), (("yield", "crosswalk-v0"), 2)]  # fmt: skip
+    assert "also_train_on" not in json.dumps(resolved_experiment(plain))  # folders of before the key still resume
     with pytest.raises(Exception, match="dqn.num_envs = 3 is invalid with also_train_on; allowed: a multiple of 2"):
         ExperimentSpec(**{**both.__dict__, "dqn": {"num_envs": 3}})
     with pytest.raises(Exception, match="also_train_on is invalid for agent 'qlearning'; allowed: it with dqn, dqn-svo, pqn only"):
-        ExperimentSpec(**{**both.__dict__, "agents": ["qlearning"]})
+        ExperimentSpec(**{**both.__dict__, "agents": ["dqn", "qlearning"]})
     with pytest.raises(Exception, match="also_train_on = \\['crosswalk-v0'\\] is invalid; allowed: envs not in envs"):
         ExperimentSpec(**{**both.__dict__, "also_train_on": ["crosswalk-v0"]})
     with pytest.raises(Exception, match="also_train_on: sumo-intersection-v0 in the training scene: crosswalk.position_m = 60 is invalid"):
         ExperimentSpec(**{**both.__dict__, "also_train_on": ["sumo-intersection-v0"], "train_scene": "near_crosswalk"})
+    with pytest.raises(Exception, match="eval_scenes: scene 'near_crosswalk' on sumo-intersection-v0: crosswalk.position_m"):
+        ExperimentSpec(**{**both.__dict__, "also_train_on": ["sumo-intersection-v0"], "eval_scenes": ["near_crosswalk"]})
+    with pytest.raises(Exception, match="validation_episodes = 1 is invalid with also_train_on; allowed: 0 or at least 2"):
+        ExperimentSpec(**{**both.__dict__, "validation_episodes": 1})
+    with pytest.raises(Exception, match="also_train_on is invalid without an agent that trains on it; allowed: with one of dqn"):
+        ExperimentSpec(**{**both.__dict__, "agents": ["yield"]})
+    with pytest.raises(Exception, match="also_train_on = 'moon-v0' is invalid; allowed: one of crosswalk-v0"):
+        ExperimentSpec(**{**both.__dict__, "also_train_on": ["moon-v0"]})
+    with pytest.raises(Exception, match="need eval_scenes"):  # the rule was not trained there: its rows would carry the scene's name
+        ExperimentSpec(**{**both.__dict__, "train_scene": "near_crosswalk", "eval_envs": ["crosswalk-v0", "sumo-crosswalk-v0"]})
 
 
 def test_safety_validation_ranks_the_success_floor_then_collisions_then_the_return():

@@ -227,6 +227,11 @@ class DQNKind(AgentKind):
     def check(self, spec, cell) -> None:
         super().check(spec, cell)
         num_envs, envs = self.config(spec, cell).num_envs, len(cell.train_envs)
+        if 0 < spec.validation_episodes < envs:
+            raise ConfigError(
+                f"validation_episodes = {spec.validation_episodes} is invalid with also_train_on; allowed: 0 or at least {envs}, "
+                "an episode on each env it trains on"
+            )
         if num_envs % envs:
             raise ConfigError(
                 f"{self.record}.num_envs = {num_envs} is invalid with also_train_on; allowed: a multiple of {envs}, the envs "

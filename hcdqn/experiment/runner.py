@@ -24,14 +24,14 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     """The spec, its cells, every env's fully resolved config (the SVO angle varies per cell)
     and every agent kind's resolved hyperparameters in each variant."""
     envs = {}
-    for env_id in dict.fromkeys([*spec.envs, *spec.eval_envs]):
+    for env_id in dict.fromkeys([*spec.envs, *spec.eval_envs, *spec.also_train_on]):
         resolved = resolved_env_config(env_id, env_config(env_id, spec.training_overrides(), 0.0))
         envs[env_id] = {k: v for k, v in resolved.items() if k in SCHEMA}
     agents = {}
     for variant in [""] + [v["name"] for v in spec.variants]:
         configs = {name: kind.config(spec, Cell(spec.envs[0], name, 0.0, 0, variant=variant)) for name, kind in AGENT_KINDS.items()}
         agents[variant or "default"] = {name: asdict(config) for name, config in configs.items() if config is not None}
-    cells = [{**asdict(c), "run_id": c.run_id, "content": spec.cell_content(c),
+    cells = [{**cell_fields(c), "run_id": c.run_id, "content": spec.cell_content(c),
               "evaluations": [[env, name, scene_identity(env, name, config)["scene_id"]] for env, name, config in spec.evaluations_of(c)]}
              for c in spec.expand()]  # fmt: skip
     recorded_spec = asdict(spec)
@@ -40,6 +40,14 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     if not spec.also_train_on:  # likewise
         del recorded_spec["also_train_on"]
     return {"spec": recorded_spec, "cells": cells, "env_configs": envs, "agents": agents}
+def cell_fields(cell: Cell) -> dict:
+    """`cell`'s fields, without ``also_train_on`` where it has none (folders of before the key resume)."""
+    fields = asdict(cell)
+    if not cell.also_train_on:
+        del fields["also_train_on"]
+    return fields
+
+
 class ExperimentRunner:
     """Runs cells (inline or in worker processes) and commits each one's records to the folder's
     store as it completes. It holds a lock on the folder from start to ``finish``: a second run on

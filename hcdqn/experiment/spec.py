@@ -78,8 +78,9 @@ class Cell:
         return f"{'+'.join(self.train_envs)}__{self.label}{angle}__seed{self.seed}" + (f"__{self.key[:8]}" if self.key else "")
 
     def label_on(self, env_id: str) -> str:
-        """The agent column of its episodes on `env_id`: ``dqn<-crosswalk-v0`` where it was trained elsewhere."""
-        return self.label if env_id in self.train_envs else f"{self.label}<-{'+'.join(self.train_envs)}"
+        """The agent column of its episodes on `env_id`: ``dqn<-crosswalk-v0`` where it was trained
+        elsewhere, ``dqn<-crosswalk-v0+sumo-crosswalk-v0`` wherever it was trained on several envs."""
+        return self.label if self.train_envs == (env_id,) else f"{self.label}<-{'+'.join(self.train_envs)}"
 
     def episode_rows(self, env_id: str, results: list[dict], svo_deg: float, run_id: str | None = None,
                      scene: str = DEFAULT_SCENE) -> list[dict]:  # fmt: skip
@@ -145,9 +146,10 @@ class ExperimentSpec(Settings):
         self._check_cells()
 
     def _check_lists(self) -> None:
-        for env_id in [*self.envs, *self.eval_envs, *self.also_train_on]:
-            if env_id not in ENV_IDS:
-                raise ConfigError(f"env = {env_id!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
+        for key, env_ids in (("env", [*self.envs, *self.eval_envs]), ("also_train_on", self.also_train_on)):
+            unknown = next((e for e in env_ids if e not in ENV_IDS), None)
+            if unknown is not None:
+                raise ConfigError(f"{key} = {unknown!r} is invalid; allowed: one of {', '.join(ENV_IDS)}")
         if not self.envs:
             raise ConfigError("envs = [] is invalid; allowed: a non-empty list of env ids")
         if not self.cells:
@@ -156,11 +158,16 @@ class ExperimentSpec(Settings):
                     raise ConfigError(f"{key} = [] is invalid; allowed: a non-empty list (or explicit cells)")
         for agent in self.agents + [c.get("agent", "") for c in self.cells]:
             agent_kind(agent)
-        for key in ("envs", "agents", "svo", "seeds", "eval_envs", "eval_scenes", "also_train_on"):
+        for key in ("envs", "agents", "svo", "seeds", "eval_envs", "eval_scenes"):
             _refuse_repeats(key, getattr(self, key))
+        _refuse_repeats("also_train_on", self.also_train_on, "each env once")
         both = next((e for e in self.also_train_on if e in self.envs), None)
         if both:
             raise ConfigError(f"also_train_on = {self.also_train_on!r} is invalid; allowed: envs not in envs ({both} is a training env already)")
+        agents = self.agents if not self.cells else [c.get("agent", "") for c in self.cells]
+        if self.also_train_on and not any(agent_kind(a).vector_training for a in agents):
+            kinds = ", ".join(name for name, kind in AGENT_KINDS.items() if kind.vector_training)
+            raise ConfigError(f"also_train_on is invalid without an agent that trains on it; allowed: with one of {kinds}")
 
     def _check_cell_tables(self) -> None:
         names = [v.get("name") for v in self.variants]
@@ -230,7 +237,10 @@ class ExperimentSpec(Settings):
                     "cell's angle comes from svo, --svo or cells)"
                 )
         trained_in = [s for s in (self.train_scene, *(v.get("train_scene", "") for v in self.variants)) if s]
-        elsewhere = [(a, b) for a in self.envs for b in self.eval_envs if a != b and b not in self.also_train_on]
+        # an env of also_train_on is one of the learners' training envs, not the other agents'
+        agents = self.agents if not self.cells else [c.get("agent", "") for c in self.cells]
+        trained_there = self.also_train_on if all(agent_kind(a).learns for a in agents) else []
+        elsewhere = [(a, b) for a in self.envs for b in self.eval_envs if a != b and b not in trained_there]
         if trained_in and elsewhere and not self.eval_scenes:
             raise ConfigError(
                 f"eval_envs: cells trained in scene '{trained_in[0]}' on {elsewhere[0][0]} evaluated on {elsewhere[0][1]} need "
@@ -245,7 +255,7 @@ class ExperimentSpec(Settings):
                     resolved_env_config(env_id, env_config(env_id, self.training_overrides(variant), 0.0))
                 except ConfigError as exc:
                     raise ConfigError(f"also_train_on: {env_id} in the training scene: {exc}") from None
-        for env_id in dict.fromkeys([*self.envs, *self.eval_envs]):
+        for env_id in dict.fromkeys([*self.envs, *(self.eval_envs or self.also_train_on)]):  # every env a cell is evaluated on
             for variant in ["", *(v["name"] for v in self.variants if v.get("train_scene"))]:
                 trained_on = self.train_scene_of(variant)
                 if trained_on:
@@ -376,11 +386,11 @@ class ExperimentSpec(Settings):
         return (float(success >= self.validation_min_success), -collisions, mean_return)
 
 
-def _refuse_repeats(key: str, values: list) -> None:
+def _refuse_repeats(key: str, values: list, why: str = "a cell would run twice") -> None:
     seen = set()
     for value in values:
         if value in seen:
-            raise ConfigError(f"{key} = {values!r} is invalid; allowed: distinct values ({value!r} repeats; a cell would run twice)")
+            raise ConfigError(f"{key} = {values!r} is invalid; allowed: distinct values ({value!r} repeats; {why})")
         seen.add(value)
 
 

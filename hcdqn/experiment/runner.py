@@ -40,6 +40,8 @@ def resolved_experiment(spec: ExperimentSpec) -> dict:
     if not spec.also_train_on:  # likewise
         del recorded_spec["also_train_on"]
     return {"spec": recorded_spec, "cells": cells, "env_configs": envs, "agents": agents}
+
+
 def cell_fields(cell: Cell) -> dict:
     """`cell`'s fields, without ``also_train_on`` where it has none (folders of before the key resume)."""
     fields = asdict(cell)

@@ -1,4 +1,5 @@
 import importlib.util
+import re
 import shutil
 import subprocess
 import sys
@@ -24,8 +25,16 @@ def test_committed_networks_match_their_sources(name, tmp_path):
     shutil.copy(NETS / "build.py", tmp_path / "build.py")
     subprocess.run([sys.executable, str(tmp_path / "build.py"), name], check=True, capture_output=True, timeout=120)
     rebuilt = (folder / f"{name}.net.xml").read_text()
-    assert rebuilt == (NETS / name / f"{name}.net.xml").read_text()  # byte for byte: no date, no path of this checkout
+    committed = (NETS / name / f"{name}.net.xml").read_text()
+    # byte for byte (no date, no path of this checkout), but for the netconvert version its header names
+    assert _without_version(rebuilt) == _without_version(committed)
     assert str(tmp_path) not in rebuilt and "generated on" not in rebuilt
+
+
+def _without_version(text: str) -> str:
+    header, _, rest = text.partition(" -->")
+    assert re.search(r"with netconvert \d+\.\d+\.\d+$", header), header[-80:]
+    return re.sub(r"netconvert [\d.]+$", "netconvert", header) + rest
 
 
 def test_networks_have_zebra_crossings_and_walking_areas():

@@ -91,7 +91,7 @@ class AgentKind:
         for env_id in (*cell.train_envs, *cell.eval_envs):
             self.check_env(env_id)
         if cell.also_train_on and not self.vector_training:
-            kinds = ", ".join(name for name, kind in AGENT_KINDS.items() if kind.vector_training)
+            kinds = ", ".join(vector_training_kinds())
             raise ConfigError(f"also_train_on is invalid for agent {self.name!r}; allowed: it with {kinds} only, or an experiment without it")
 
     def check_env(self, env_id: str) -> None:
@@ -364,6 +364,11 @@ def register(kind: AgentKind) -> AgentKind:
         raise ConfigError(f"agent = {kind.name!r} is registered already; allowed: a new name")
     AGENT_KINDS[kind.name] = kind
     return kind
+
+
+def vector_training_kinds() -> list[str]:
+    """The agents that can train on several envs at once (spec ``also_train_on``)."""
+    return [name for name, kind in AGENT_KINDS.items() if kind.vector_training]
 
 
 def agent_kind(name: str) -> AgentKind:

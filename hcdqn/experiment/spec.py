@@ -23,7 +23,7 @@ from hcdqn.experiment.configs import (
     with_scene,
 )  # fmt: skip
 from hcdqn.experiment.evaluation import EPISODE_SEED_BASES
-from hcdqn.experiment.kinds import AGENT_KINDS, agent_kind
+from hcdqn.experiment.kinds import AGENT_KINDS, agent_kind, vector_training_kinds
 from hcdqn.registration import BACKENDS, ENV_IDS
 from hcdqn.scenario import (
     Settings,
@@ -164,9 +164,8 @@ class ExperimentSpec(Settings):
         both = next((e for e in self.also_train_on if e in self.envs), None)
         if both:
             raise ConfigError(f"also_train_on = {self.also_train_on!r} is invalid; allowed: envs not in envs ({both} is a training env already)")
-        agents = self.agents if not self.cells else [c.get("agent", "") for c in self.cells]
-        if self.also_train_on and not any(agent_kind(a).vector_training for a in agents):
-            kinds = ", ".join(name for name, kind in AGENT_KINDS.items() if kind.vector_training)
+        if self.also_train_on and not any(agent_kind(a).vector_training for a in self.cell_agents()):
+            kinds = ", ".join(vector_training_kinds())
             raise ConfigError(f"also_train_on is invalid without an agent that trains on it; allowed: with one of {kinds}")
 
     def _check_cell_tables(self) -> None:
@@ -238,8 +237,7 @@ class ExperimentSpec(Settings):
                 )
         trained_in = [s for s in (self.train_scene, *(v.get("train_scene", "") for v in self.variants)) if s]
         # an env of also_train_on is one of the learners' training envs, not the other agents'
-        agents = self.agents if not self.cells else [c.get("agent", "") for c in self.cells]
-        trained_there = self.also_train_on if all(agent_kind(a).learns for a in agents) else []
+        trained_there = self.also_train_on if all(agent_kind(a).learns for a in self.cell_agents()) else []
         elsewhere = [(a, b) for a in self.envs for b in self.eval_envs if a != b and b not in trained_there]
         if trained_in and elsewhere and not self.eval_scenes:
             raise ConfigError(
@@ -316,6 +314,10 @@ class ExperimentSpec(Settings):
             for also in [tuple(self.also_train_on) if agent_kind(agent).learns else ()]
         ]
         return [replace(cell, key=content_key(self.cell_content(cell))) for cell in cells]
+
+    def cell_agents(self) -> list[str]:
+        """The agents of its cells: the explicit cells' where it has any, else ``agents``."""
+        return [c.get("agent", "") for c in self.cells] if self.cells else self.agents
 
     def cell_content(self, cell: Cell) -> dict:
         """What defines a cell: its training env, agent, exact angle (an all-angle cell: its angles),

@@ -22,6 +22,7 @@ a car that does not slow for what it cannot see.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from typing import NamedTuple
@@ -62,11 +63,6 @@ def sees(front_s: float, s: float, lat: float, boxes) -> bool:
     return True
 
 
-def in_sight(snapshot, s: float, lat: float) -> bool:
-    """Whether the driver sees the point (`s`, `lat`) past the snapshot's parked cars."""
-    return sees(snapshot.ego.s, s, lat, snapshot.occluders)
-
-
 def blind_to_car(config: dict, boxes, front_s: float, s: float, lat: float) -> bool:
     """Whether a pedestrian waiting at (`s`, `lat`) decides without the car (``occlusion.dart_out``):
     hidden from its driver, it cannot see the car either, and crosses as if it were not there."""
@@ -76,12 +72,9 @@ def blind_to_car(config: dict, boxes, front_s: float, s: float, lat: float) -> b
 def hidden_pedestrians(snapshot) -> frozenset[str]:
     """The ids of the pedestrians the driver cannot see, computed once per snapshot."""
     if snapshot.hidden is None:
-        s = snapshot.ego.s
-        snapshot.hidden = (
-            frozenset(p.id for p in snapshot.pedestrians if not in_sight(snapshot, s + p.lon, p.lat))
-            if snapshot.occluders
-            else frozenset()
-        )
+        front, boxes = snapshot.ego.s, snapshot.occluders
+        hidden = (p.id for p in snapshot.pedestrians if not sees(front, front + p.lon, p.lat, boxes))
+        snapshot.hidden = frozenset(hidden) if boxes else frozenset()
     return snapshot.hidden
 
 
@@ -112,21 +105,24 @@ def shadow(s: float, lat: float, box: Box) -> tuple[float, float] | None:
 
 @functools.lru_cache(maxsize=64)
 def curb_shadows(boxes: tuple[Box, ...], crosswalk: tuple[float, float], curb_lats: tuple[float, ...]) -> tuple:
-    """Per waiting place of `crosswalk` (each curb at its near edge, centre and far edge), the
-    sorted, merged intervals of eye positions from which a parked car hides it: fixed for an
-    episode, so computed once, and a step only looks its eye position up."""
+    """The eye positions from which parked cars hide each waiting place of `crosswalk` (each curb
+    at its near edge, centre and far edge): fixed for an episode, so computed once. Returned as
+    (sorted starts, sorted ends, number of places) of every place's merged intervals, so that a
+    step counts the places hidden at an eye position with two bisections."""
     near, far = crosswalk
-    places = []
+    starts, ends, places = [], [], 0
     for lat in curb_lats:
         for s in (near, (near + far) / 2, far):
+            places += 1
             merged: list[list[float]] = []
             for lo, hi in sorted(span for box in boxes if (span := shadow(s, lat, box)) is not None):
                 if merged and lo <= merged[-1][1]:
                     merged[-1][1] = max(merged[-1][1], hi)
                 else:
                     merged.append([lo, hi])
-            places.append(tuple((lo, hi) for lo, hi in merged))
-    return tuple(places)
+            starts += [lo for lo, _ in merged]
+            ends += [hi for _, hi in merged]
+    return tuple(sorted(starts)), tuple(sorted(ends)), places
 
 
 def hidden_curb(snapshot, crosswalk: tuple[float, float] | None) -> float:
@@ -134,9 +130,11 @@ def hidden_curb(snapshot, crosswalk: tuple[float, float] | None) -> float:
     hidden from the driver; 0 without parked cars or a crosswalk ahead."""
     if not snapshot.occluders or crosswalk is None or not snapshot.curb_lats:
         return 0.0
-    places = curb_shadows(tuple(snapshot.occluders), tuple(crosswalk), tuple(snapshot.curb_lats))
+    starts, ends, places = curb_shadows(tuple(snapshot.occluders), tuple(crosswalk), tuple(snapshot.curb_lats))
     eye = snapshot.ego.s - DRIVER_BACK_M
-    return sum(any(lo <= eye <= hi for lo, hi in spans) for spans in places) / len(places)
+    # a place's merged intervals are disjoint: the intervals holding the eye are those that start
+    # at or before it, less those that end before it
+    return (bisect.bisect_right(starts, eye) - bisect.bisect_left(ends, eye)) / places
 
 
 def park_cars(rng: np.random.Generator, config: dict, near_edge: float, curb_lats: tuple[float, float],

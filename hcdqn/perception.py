@@ -34,7 +34,7 @@ class Perception:
     def __init__(self, config: dict, rng: np.random.Generator) -> None:
         cfg = config["perception"]
         self.rng = rng
-        self.scales = np.array([cfg["position_noise_m"]] * 2 + [cfg["speed_noise_mps"]] * 2)  # lon, lat, v_lon, v_lat
+        self.position_noise, self.speed_noise = cfg["position_noise_m"], cfg["speed_noise_mps"]
         self.miss = cfg["miss_probability"]
         self.past: collections.deque[Snapshot] = collections.deque(maxlen=cfg["latency_steps"] + 1)
 
@@ -42,13 +42,18 @@ class Perception:
         self.past.append(snapshot)
         then = self.past[0]  # latency_steps ago, or the episode's first snapshot
         shift = then.ego.s - snapshot.ego.s  # a pedestrian's lon then, seen from the bumper now
-        peds = then.pedestrians
-        noise = (self.rng.standard_normal((len(peds), 4)) * self.scales).tolist()
-        kept = (self.rng.random(len(peds)) >= self.miss).tolist()
-        perceived = [
-            PedestrianState(p.id, p.lon + shift + dl, p.lat + dt, p.v_lon + dv, p.v_lat + dw, p.heading_rel, p.state, p.wait_time_s)
-            for p, (dl, dt, dv, dw), keep in zip(peds, noise, kept)
-            if keep
-        ]
+        peds, perceived = then.pedestrians, []
+        if peds:  # no draws without pedestrians: the generator's calls would draw nothing
+            noise = self.rng.standard_normal((len(peds), 4)).tolist()  # per pedestrian: lon, lat, v_lon, v_lat
+            draws = self.rng.random(len(peds)).tolist()
+            pos, vel = self.position_noise, self.speed_noise
+            perceived = [
+                PedestrianState(
+                    p.id, p.lon + shift + pos * dl, p.lat + pos * dt, p.v_lon + vel * dv, p.v_lat + vel * dw,
+                    p.heading_rel, p.state, p.wait_time_s,
+                )
+                for p, (dl, dt, dv, dw), draw in zip(peds, noise, draws)
+                if draw >= self.miss
+            ]  # fmt: skip
         # with parked cars, who was out of sight is decided on the true scene of then
         return snapshot.perceived_as(perceived, hidden_pedestrians(then))

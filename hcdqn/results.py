@@ -21,8 +21,14 @@ from hcdqn.metrics import METRIC_NAMES
 
 EPISODE_COLUMNS = ["run_id", "eval_id", "env_id", "backend", "agent", "svo_deg", "seed", "scene", "scene_id", "episode",
                    *METRIC_NAMES]  # fmt: skip
-TRAINING_COLUMNS = ["run_id", "step", "episode", "svo_deg", "return", "collision", "length", "epsilon", "loss", "q_mean"]
+TRAINING_COLUMNS = ["run_id", "env_id", "step", "episode", "svo_deg", "return", "collision", "length", "epsilon", "loss", "q_mean"]
 SUMMARY_KEYS = ["env_id", "scene", "scene_id", "agent", "svo_deg"]
+
+
+def env_of_unnamed_rows(env_ids) -> str:
+    """The ``env_id`` of training rows logged before each row named its env: the cell's env, or
+    its training envs joined by '+' (the episode ran in one of them)."""
+    return "+".join(env_ids)
 
 
 def ensure_writable(folder: str | Path, flag: str = "--out") -> Path:

@@ -32,10 +32,11 @@ import numpy as np
 import pandas as pd
 
 from hcdqn.errors import ConfigError
-from hcdqn.results import EPISODE_COLUMNS, TRAINING_COLUMNS, atomic_write_text, code_version, package_versions, summarize
+from hcdqn.results import EPISODE_COLUMNS, TRAINING_COLUMNS, atomic_write_text, code_version, env_of_unnamed_rows, package_versions, summarize
 
 STORE_NAME = "results.sqlite"
-SCHEMA_VERSION = "4"  # 2: the scene column (was scenario), the training rows' svo_deg; 3: episodes' hidden_steps; 4: red_light_runs
+SCHEMA_VERSION = "5"  # 2: the scene column (was scenario), the training rows' svo_deg; 3: episodes' hidden_steps; 4: red_light_runs;
+# 5: the training rows' env_id
 EPISODE_COLUMNS_ADDED = {"3": "hidden_steps", "4": "red_light_runs"}  # schema -> the episode column it added
 KINDS = ("experiment", "evaluations")  # a folder of `run`/`compare`/`train`, or of `evaluate` alone
 TEXT_COLUMNS = ("run_id", "eval_id", "env_id", "backend", "agent", "scene", "scene_id")  # never parsed as numbers
@@ -186,6 +187,15 @@ class ResultsStore:
                     self.db.execute(f"ALTER TABLE episodes ADD COLUMN {_quoted(column)}")
                 self.db.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (version,))
                 meta["schema"] = version
+        if meta.get("schema") == "4":  # training rows name their env since schema 5
+            if "env_id" not in [row[1] for row in self.db.execute("PRAGMA table_info(training)")]:
+                self.db.execute('ALTER TABLE training ADD COLUMN "env_id" TEXT')
+            for cell_key, content in self.db.execute("SELECT cell_key, content FROM cells").fetchall():
+                cell = json.loads(content)
+                envs = [cell["env_id"], *(extra["env_id"] for extra in cell.get("also_train_on", []))]
+                self.db.execute("UPDATE training SET env_id = ? WHERE cell_key = ? AND env_id IS NULL", (env_of_unnamed_rows(envs), cell_key))
+            self.db.execute("UPDATE meta SET value = '5' WHERE key = 'schema'")
+            meta["schema"] = "5"
         if meta.get("schema") != SCHEMA_VERSION:
             raise ConfigError(f"{self.folder / STORE_NAME}: schema {meta.get('schema')!r} is from another hcdqn; allowed: {SCHEMA_VERSION}")
         if kind == "experiment" and meta["kind"] != "experiment":

@@ -492,3 +492,21 @@ def test_a_checkpoint_of_the_previous_format_loads_with_its_removed_options_drop
     torch.save({**old, "config": {**old["config"], "svo_q": "per-term"}}, tmp_path / "per_term.pt")
     with pytest.raises(ConfigError, match=r"per-term Q-values \(svo_q = 'per-term'\) were removed from hcdqn; allowed: retrain"):
         DQNAgent.load(tmp_path / "per_term.pt")
+
+
+def test_each_training_episode_names_the_vector_env_it_ran_in(tmp_path):
+    """Two envs whose episodes last 10 and 20 policy steps: each logged episode has its env's length,
+    and the training log names the env that ran it (index i: the cell's i-th env, in turn)."""
+    from hcdqn.experiment import make_env
+    from hcdqn.experiment.folder import TrainingLog
+
+    envs = make_vector_env([lambda: make_env("crosswalk-v0", {"duration_s": 2.0}), lambda: make_env("crosswalk-v0", {"duration_s": 4.0})])
+    logs = []
+    train(envs, DQNConfig(total_steps=120, learning_starts=20, seed=0), on_episode=logs.append)
+    envs.close()
+    assert {(log.env_index, log.length) for log in logs} == {(0, 10), (1, 20)}
+    training = TrainingLog("run", 45.0, ("short", "long"), tmp_path / "training.csv")
+    for log in logs:
+        training(log)
+    training.close()
+    assert [row["env_id"] for row in training.rows] == ["short" if log.length == 10 else "long" for log in logs]

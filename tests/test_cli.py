@@ -33,7 +33,7 @@ def test_smoke_run_writes_the_documented_columns(smoke):
     assert list(summary.columns) == summary_columns()
     assert set(summary["svo_deg"]) == {0.0, 45.0} and set(summary["n"]) == {2}
     training = pd.read_csv(out / "training.csv")
-    assert list(training.columns) == ["run_id", "step", "episode", "svo_deg", "return", "collision", "length", "epsilon", "loss", "q_mean"]
+    assert list(training.columns) == ["run_id", "env_id", "step", "episode", "svo_deg", "return", "collision", "length", "epsilon", "loss", "q_mean"]
     assert set(map(run_name, training["run_id"])) == {"crosswalk-v0__dqn__svo0__seed0", "crosswalk-v0__dqn__svo45__seed0"}
     config = json.loads((out / "config.json").read_text())
     assert config["code"]["commit"] and config["versions"]["torch"] and config["command"][:2] == ["hcdqn", "compare"]
@@ -184,6 +184,8 @@ def test_also_train_on_mixes_the_envs_of_one_learner_and_is_part_of_its_content(
     joint = "dqn<-crosswalk-v0+sumo-crosswalk-v0"  # on either env: not a DQN of one env
     assert sorted(episodes.groupby(["agent", "env_id"]).size().items()) == [
         ((joint, "crosswalk-v0"), 2), ((joint, "sumo-crosswalk-v0"), 2), (("yield", "crosswalk-v0"), 2)]  # fmt: skip
+    training = pd.read_csv(tmp_path / "training.csv")
+    assert set(training["env_id"]) == {"crosswalk-v0", "sumo-crosswalk-v0"}  # each training episode names its env
     assert "also_train_on" not in json.dumps(resolved_experiment(plain))  # folders of before the key still resume
     with pytest.raises(Exception, match="dqn.num_envs = 3 is invalid with also_train_on; allowed: a multiple of 2"):
         ExperimentSpec(**{**both.__dict__, "dqn": {"num_envs": 3}})

@@ -405,6 +405,25 @@ def as_written_by_schema(folder, schema: str, *statements: str) -> None:
     db.close()
 
 
+def test_a_store_of_schema_4_names_its_training_rows_by_the_cells_env_and_resumes_with_them(tmp_path):
+    assert compare(tmp_path / "old", "--agents", "qlearning", "--svo", "45", "--steps", "1000") == 0
+    before = pd.read_csv(tmp_path / "old" / "training.csv")
+    assert len(before) > 1
+    assert set(before["env_id"]) == {"crosswalk-v0"}  # each episode names the env it ran in
+    as_written_by_schema(tmp_path / "old", "4", "ALTER TABLE training DROP COLUMN env_id")
+    store = ResultsStore.open(tmp_path / "old")
+    assert store.training().equals(before) and store.meta()["schema"] == "5"  # the cell's one env: the rows' env
+    store.close()
+    cell = cell_dir(tmp_path / "old", "crosswalk-v0__qlearning__svo45__seed0")
+    live = pd.read_csv(cell / "training.csv").drop(columns="env_id")  # a live log from before rows named their env
+    live.to_csv(cell / "training.csv", index=False)
+    from hcdqn.experiment import CellFolder
+
+    rows = CellFolder(cell).logged_rows(len(before), ("crosswalk-v0", "sumo-crosswalk-v0"))
+    assert [row["env_id"] for row in rows] == ["crosswalk-v0+sumo-crosswalk-v0"] * len(before)  # one of them, not a guess
+    assert list(rows[0]) == list(before.columns)
+
+
 def test_a_store_of_schema_1_is_read_with_its_scenario_column_renamed(tmp_path):
     assert compare(tmp_path / "old", "--agents", "yield", "--svo", "45", "--scene", "crowd") == 0
     before = read_episodes(tmp_path / "old")

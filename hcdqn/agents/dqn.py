@@ -505,6 +505,7 @@ def log_episodes(agent: DQNAgent, infos: dict, done: np.ndarray, returns: np.nda
             q_mean=stats[1],
             metrics=metrics,
             svo_deg=angle,
+            env_index=int(i),
         )
         returns[i], lengths[i] = 0.0, 0
         if on_episode:

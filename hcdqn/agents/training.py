@@ -20,6 +20,7 @@ class EpisodeLog:
     q_mean: float  # mean Q of the taken actions since then (NaN for tabular agents)
     metrics: dict = field(default_factory=dict)  # the episode's metrics (``hcdqn.metrics``)
     svo_deg: float | None = None  # the angle it was played at, where the agent chose one (dqn-svo); else the env's
+    env_index: int = 0  # the trainer's vector env it ran in
 
 
 OnEpisode = Callable[[EpisodeLog], None]

@@ -20,7 +20,7 @@ import pandas as pd
 from hcdqn.agents.training import EpisodeLog
 from hcdqn.errors import ConfigError
 from hcdqn.registration import ENV_IDS
-from hcdqn.results import TRAINING_COLUMNS, CsvAppender, atomic_write_text
+from hcdqn.results import TRAINING_COLUMNS, CsvAppender, atomic_write_text, env_of_unnamed_rows
 
 CELLS = "cells"
 
@@ -110,32 +110,41 @@ class CellFolder:
     def _damaged(self, why: str) -> ConfigError:
         return ConfigError(f"{self.run_json}: damaged ({why}); allowed: the run.json hcdqn wrote (rerun the cell)")
 
-    def training_log(self, run_id: str, svo_deg: float, rows: list[dict] = ()) -> TrainingLog:
-        return TrainingLog(run_id, svo_deg, self.training_csv, rows)
+    def training_log(self, run_id: str, svo_deg: float, env_ids: tuple[str, ...], rows: list[dict] = ()) -> TrainingLog:
+        return TrainingLog(run_id, svo_deg, env_ids, self.training_csv, rows)
 
-    def logged_rows(self, episodes: int) -> list[dict] | None:
+    def logged_rows(self, episodes: int, env_ids: tuple[str, ...]) -> list[dict] | None:
         """The first `episodes` rows of the live training log (written before a checkpoint that had
-        seen `episodes` episodes), or None where it has fewer."""
+        seen `episodes` episodes), or None where it has fewer; a log from before rows named their
+        env gets ``env_of_unnamed_rows(env_ids)``."""
         try:
-            rows = pd.read_csv(self.training_csv, nrows=episodes).to_dict("records")
+            rows = pd.read_csv(self.training_csv, nrows=episodes, dtype={"run_id": str, "env_id": str}).to_dict("records")
         except (OSError, ValueError, pd.errors.ParserError):
             return None
-        return rows if len(rows) == episodes and list(rows[0]) == TRAINING_COLUMNS else None
+        if len(rows) != episodes:
+            return None
+        if list(rows[0]) == TRAINING_COLUMNS:
+            return rows
+        if list(rows[0]) == [c for c in TRAINING_COLUMNS if c != "env_id"]:  # logged before rows named their env
+            env_id = env_of_unnamed_rows(env_ids)
+            return [{c: env_id if c == "env_id" else row[c] for c in TRAINING_COLUMNS} for row in rows]
+        return None
 
 
 class TrainingLog:
     """A cell's training rows: kept in memory, and appended to its training.csv as a live log,
     which starts with `rows` (a resumed cell's, ``CellFolder.logged_rows``)."""
 
-    def __init__(self, run_id: str, svo_deg: float, path: Path, rows: list[dict] = ()) -> None:
+    def __init__(self, run_id: str, svo_deg: float, env_ids: tuple[str, ...], path: Path, rows: list[dict] = ()) -> None:
         self.run_id, self.svo_deg = run_id, svo_deg  # the env's angle, for an episode of no angle of its own
+        self.env_ids = env_ids  # the trainer's vector env i runs env_ids[i % len(env_ids)]
         self.rows = list(rows)
         self.file = CsvAppender(path, TRAINING_COLUMNS, self.rows)
 
     def __call__(self, log: EpisodeLog) -> None:
-        row = {"run_id": self.run_id, "step": log.step, "episode": log.episode, "svo_deg": self.svo_deg if log.svo_deg is None else log.svo_deg,
-               "return": log.ret, "collision": log.collision, "length": log.length, "epsilon": log.epsilon, "loss": log.loss,
-               "q_mean": log.q_mean}  # fmt: skip
+        row = {"run_id": self.run_id, "env_id": self.env_ids[log.env_index % len(self.env_ids)], "step": log.step,
+               "episode": log.episode, "svo_deg": self.svo_deg if log.svo_deg is None else log.svo_deg, "return": log.ret,
+               "collision": log.collision, "length": log.length, "epsilon": log.epsilon, "loss": log.loss, "q_mean": log.q_mean}  # fmt: skip
         self.rows.append(row)
         self.file.write([row])
 

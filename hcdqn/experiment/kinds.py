@@ -166,7 +166,7 @@ class QLearningKind(AgentKind):
     def train(self, job: Training):
         cfg = self.config(job.spec, job.cell)
         job.run_info["qlearning"] = asdict(cfg)
-        log = job.folder.training_log(job.cell.run_id, job.cell.svo_deg)
+        log = job.folder.training_log(job.cell.run_id, job.cell.svo_deg, job.cell.train_envs)
         env = job.env_factory()()
         try:
             policy = train_qlearning(env, job.resolved, cfg, on_episode=log)
@@ -243,7 +243,7 @@ class DQNKind(AgentKind):
         cfg = self.config(spec, cell)
         job.run_info[self.record] = asdict(cfg)
         agent = self.agent_class.load(folder.checkpoint, device=job.device) if job.resume and folder.checkpoint.exists() else None
-        logged = folder.logged_rows(agent.episodes) if agent is not None and agent.episodes else []
+        logged = folder.logged_rows(agent.episodes, cell.train_envs) if agent is not None and agent.episodes else []
         if logged is None:
             agent, logged = None, []  # its training log is gone: start the cell again
         job.run_info["device"] = str(resolve_device(job.device))
@@ -253,7 +253,7 @@ class DQNKind(AgentKind):
             folder.best_network.unlink(missing_ok=True)  # a fresh run: drop an earlier run's best network
         elif agent.best_q is not None:  # resumed: the best network is the checkpoint's (a later one was lost with the kill)
             agent.acting_with(agent.best_q).save(folder.best_network, include_buffer=False)
-        log = folder.training_log(cell.run_id, cell.svo_deg, logged)
+        log = folder.training_log(cell.run_id, cell.svo_deg, cell.train_envs, logged)
         if job.progress and agent:
             job.progress(agent.step)
         # libsumo runs one simulation per process: one SUMO training env runs here and the validation

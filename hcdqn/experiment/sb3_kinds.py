@@ -104,7 +104,7 @@ class SB3Kind(AgentKind):
 
         options = self.options(job.spec, job.cell)
         model = self.build(Monitor(job.env_factory()()), job.cell.seed, self.sections[0], options)
-        log = job.folder.training_log(job.cell.run_id, job.cell.svo_deg)
+        log = job.folder.training_log(job.cell.run_id, job.cell.svo_deg, job.cell.train_envs)
         try:
             model.learn(total_timesteps=max(1, job.spec.train_steps), callback=self.episode_callback(log, job.progress))
         finally:

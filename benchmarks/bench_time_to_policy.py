@@ -15,7 +15,9 @@ every ``--check-every`` steps, greedy validation episodes (timed) ranked by the 
 episodes, ``hcdqn.agents.dqn.keep_if_best``; ``--validation-selection fixed``: seeds
 2,000,000 + i every time, against the best score so far). The best network is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
-stopped as soon as the bar can no longer be met).
+stopped as soon as the bar can no longer be met; played as the validation is, on highway-env
+16 envs in lockstep, so a network acts on batches of up to 16 rows, whose last bits can differ
+from one row's).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
 time (``--limit``; 5x its whole run where hcdqn never reached the bar), and then its best figure
 is printed.
@@ -37,13 +39,13 @@ from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
 from hcdqn.agents.pedestrian_encoders import PedestrianSetEncoder
 from hcdqn.agents.pqn import PQNConfig
 from hcdqn.agents.pqn import train as train_pqn
-from hcdqn.experiment import EVAL_SEED_BASE, ExperimentSpec, env_config, evaluate, make_env, play_episodes
-from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, validation_seed_base
-from hcdqn.experiment.spec import VALIDATION_SELECTIONS
-from hcdqn.experiment.kinds import VALIDATION_ENVS
-from hcdqn.registration import BACKENDS
 from hcdqn.cli import key_values
 from hcdqn.errors import ConfigError
+from hcdqn.experiment import EVAL_SEED_BASE, ExperimentSpec, env_config, make_env, play_episodes
+from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, validation_seed_base
+from hcdqn.experiment.kinds import VALIDATION_ENVS
+from hcdqn.experiment.spec import VALIDATION_SELECTIONS
+from hcdqn.registration import BACKENDS
 
 SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
 BAR_SEED_BASE = EVAL_SEED_BASE  # the bar's episodes; --episode-seeds validation: recipe searches' own
@@ -82,15 +84,19 @@ class Run:
         for env in self.validation_envs:
             env.close()
 
-    def validate(self, policy, episode_set: int) -> tuple[tuple, str]:
-        """`policy`'s validation score on episode set `episode_set`, and its figures as text."""
+    def play(self, policy, episodes: int, seed_base: int) -> list[dict]:
+        """`policy`'s greedy episodes seed_base + i: on highway-env in lockstep on the validation
+        envs, on SUMO on one env made for the call."""
         envs = [make_env(self.env_id, self.config)] if self.sumo else self.validation_envs
-        seed_base = validation_seed_base(episode_set, SPEC.validation_episodes)
         try:
-            episodes = play_episodes(lambda _, obs: policy.act(obs), envs, SPEC.validation_episodes, seed_base)
+            return play_episodes(lambda _, obs: policy.act(obs), envs, episodes, seed_base)
         finally:
             if self.sumo:
                 envs[0].close()
+
+    def validate(self, policy, episode_set: int) -> tuple[tuple, str]:
+        """`policy`'s validation score on episode set `episode_set`, and its figures as text."""
+        episodes = self.play(policy, SPEC.validation_episodes, validation_seed_base(episode_set, SPEC.validation_episodes))
         text = (f"{np.mean([m['collision'] for m in episodes]):4.0%} collisions {np.mean([m['success'] for m in episodes]):4.0%} "
                 f"success return {np.mean([m['return'] for m in episodes]):6.2f}")  # fmt: skip
         return SPEC.score(episodes, [m["return"] for m in episodes]), text
@@ -124,9 +130,7 @@ class Run:
         (more collisions or failures than it allows over all of them): the same verdict."""
         results = []
         while len(results) < self.episodes:
-            n = min(100, self.episodes - len(results))
-            act = lambda _, obs: policy.act(obs)  # noqa: E731
-            results += evaluate(act, self.env_id, [self.config], [self.env_id], n, seed_base=BAR_SEED_BASE + len(results))[0]
+            results += self.play(policy, min(100, self.episodes - len(results)), BAR_SEED_BASE + len(results))
             if sum(r["collision"] for r in results) > MAX_COLLISIONS * self.episodes:
                 break
             if sum(1 - r["success"] for r in results) > (1 - MIN_SUCCESS) * self.episodes:

@@ -365,6 +365,7 @@ SCHEMA: dict[str, Any] = {
         "walk_s": Field(7.0, "float", 1.0, 600.0, help="WALK: pedestrians may start (the cars have red) [s]"),
         "clearance_s": Field(8.0, "float", 0.0, 600.0, help="after WALK, the cars still red: nobody starts [s]"),
         "start_share": Field([0.0, 1.0], "range", 0.0, 1.0, help="where in its cycle an episode starts, a share drawn uniformly"),
+        "end_on_red_light_run": Field(False, "bool", help="a red-light run ends the episode (terminated), as a collision does"),
     },
     "traffic": {
         "oncoming_vehicles": Field(0, "int", 0, 20, help="IDM vehicles in the opposite lane"),

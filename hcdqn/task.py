@@ -85,7 +85,7 @@ class CrossingTask:
         self.previous = snapshot
         self.observe(snapshot)  # each snapshot perceived in order, whether or not the observation is read
         self.metrics.update(snapshot, terms.risk, terms.r_ego, terms.r_ped, ran_red)
-        terminated = arrived or snapshot.collision
+        terminated = arrived or snapshot.collision or (ran_red and self.config["signal"]["end_on_red_light_run"])
         truncated = not terminated and snapshot.time_s >= self.config["duration_s"] - 1e-9
         info = self._info(snapshot, terms.r_ego, terms.r_ped, terms.risk, success)
         if terminated or truncated:

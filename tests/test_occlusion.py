@@ -250,14 +250,20 @@ def test_a_cell_saved_before_layouts_were_versioned_is_read_as_layout_1(tmp_path
 
 
 def test_scenes_of_before_keep_their_ids():
-    """Keys added later (observation.layout, occlusion, perception, groups), at the values that play
-    the scenes of before, stay out of a scene's identity: its id is the one hcdqn wrote before them."""
+    """Keys added later (observation.layout, occlusion, perception, groups, signal.end_on_red_light_run),
+    at the values that play the scenes of before, stay out of a scene's identity: its id is the one
+    hcdqn wrote before them."""
     from hcdqn.experiment.configs import scene_identity
+    from hcdqn.scenario import scenario_overrides
 
     before = {"observation": {"layout": 1}}
     assert scene_identity("crosswalk-v0", "default", before)["scene_id"].startswith("026a6bd23be4264290ea6b2c10f601df")
     assert scene_identity("sumo-crosswalk-v0", "default", before)["scene_id"].startswith("0001db4b83f1101947a59029e8cb8038")
     assert scene_identity("crosswalk-v0", "default", {})["scene_id"] != scene_identity("crosswalk-v0", "default", before)["scene_id"]
+    signalised = scenario_overrides("signalised")
+    assert scene_identity("crosswalk-v0", "signalised", signalised)["scene_id"].startswith("2ecb41f66f36c3687cf7f745a9b98fe5")
+    ends = {**signalised, "signal": {**signalised["signal"], "end_on_red_light_run": True}}
+    assert scene_identity("crosswalk-v0", "signalised", ends)["scene_id"] != scene_identity("crosswalk-v0", "signalised", signalised)["scene_id"]
 
 
 def test_a_cell_of_the_former_default_layout_plays_in_it(tmp_path):

@@ -19,6 +19,7 @@ from hcdqn.traffic_signal import (
     PedestrianSignal,
     SignalPhase,
     ran_red_light,
+    stop_line,
     stopping_decel,
     sumo_state,
 )
@@ -132,6 +133,30 @@ def test_constant_speed_runs_the_red_and_yield_stops_for_it(env_id):
     stopped, _ = results["yield"]
     assert stopped["red_light_runs"] == 0 and stopped["success"] == 1
     assert stopped["episode_length_s"] > 16.0  # it waited for the green
+
+
+@pytest.mark.parametrize("env_id", BOTH)
+def test_a_red_light_run_ends_the_episode_where_the_scene_says_so(env_id):
+    goes_on = started_at(23.6, pedestrians={"count": [0, 0]})  # red from 0 s to 15.9 s; the car reaches the line at about 10 s
+    ends = started_at(23.6, pedestrians={"count": [0, 0]})
+    ends["signal"]["end_on_red_light_run"] = True
+    outcomes = {}
+    for name, config in (("goes on", goes_on), ("ends", ends)):
+        env = gym.make(env_id, config=config)
+        try:
+            env.reset(seed=0, options={"ego_speed": 10.0})
+            done, steps = False, 0
+            while not done:
+                _, _, terminated, truncated, info = env.step(HOLD)
+                done, steps = terminated or truncated, steps + 1
+        finally:
+            env.close()
+        outcomes[name] = terminated, info["metrics"], info["s"], env.unwrapped.task.previous
+    terminated, metrics, s, last = outcomes["ends"]
+    assert terminated and metrics["red_light_runs"] == 1 and metrics["success"] == 0 and metrics["collision"] == 0
+    assert 0.0 < s - stop_line(last) <= 10.0 * 0.2 + 1e-6  # ended in the policy step that crossed the line on red
+    terminated, metrics, s, last = outcomes["goes on"]
+    assert terminated and metrics["red_light_runs"] == 1 and s >= last.route_length  # it drove on to its route's end
 
 
 def test_sumos_traffic_light_shows_the_cycle_at_every_step():

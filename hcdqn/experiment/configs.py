@@ -29,6 +29,7 @@ KEYS_ADDED_LATER = (  # (section, key or None for the whole section, the value t
     ("observation", "layout", 1),
     *(("pedestrians", key, _DEFAULTS["pedestrians"][key]) for key in ("group_fraction", "group_size", "group_speed_drop_mps")),
     ("signal", None, _DEFAULTS["signal"]),  # no signal
+    ("signal", "end_on_red_light_run", False),  # after the whole section: a scene without a signal is still matched whole
     ("pedestrians", "red_light_fraction", 0.0),
     ("reward", "red_light_penalty", _DEFAULTS["reward"]["red_light_penalty"]),  # without a signal it never applies
 )

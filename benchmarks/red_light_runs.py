@@ -4,7 +4,8 @@
 
     python benchmarks/red_light_runs.py POLICY [POLICY ...] [--envs crosswalk-v0,sumo-crosswalk-v0] [--episodes 200]
 
-POLICY is anything ``hcdqn benchmark`` takes (a cell folder, an SB3 .zip, ...). A run is counted,
+POLICY is anything ``hcdqn benchmark`` takes (a cell folder, an SB3 .zip, ...); an env that is not
+of its backend is left out, as ``hcdqn benchmark`` leaves it out. A run is counted,
 as the metric counts it, in a policy step that began with the cars' light red; "after the change"
 marks those in which the bumper crossed the line (linearly between the two snapshots) only after
 the light had turned green within that step; "first 4 s of red" and "last 2 s of red" are measured
@@ -26,10 +27,11 @@ from hcdqn.experiment.benchmark import LOCKSTEP_ENVS, Pair, pair_config
 from hcdqn.experiment.configs import crossing_env, resolved_env_config
 from hcdqn.experiment.evaluation import RECIPE_SEED_BASE, act_in_blocks
 from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
-from hcdqn.registration import ENV_IDS
+from hcdqn.registration import BACKENDS
 from hcdqn.traffic_signal import ran_red_light, stop_line
 
 SCENES = ("signalised", "signalised_violators")
+SIGNAL_ENVS = ("crosswalk-v0", "sumo-crosswalk-v0")  # the envs these scenes run on
 CLASSES = ("first 4 s of red", "mid red", "last 2 s of red", "after the change")
 
 
@@ -74,16 +76,23 @@ def main() -> None:
     parser.add_argument("--envs", default="crosswalk-v0,sumo-crosswalk-v0")
     parser.add_argument("--episodes", type=int, default=200)
     args = parser.parse_args()
-    envs = args.envs.split(",")
+    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
     for env_id in envs:
-        if env_id not in ENV_IDS:
-            raise ConfigError(f"--envs: {env_id!r} is invalid; allowed: a comma-separated list of {', '.join(ENV_IDS)}")
+        if env_id not in SIGNAL_ENVS or envs.count(env_id) > 1:
+            raise ConfigError(f"--envs: {env_id!r} is invalid; allowed: distinct envs of {', '.join(SIGNAL_ENVS)} (the signalised scenes' envs)")
+    if not envs:
+        raise ConfigError(f"--envs: {args.envs!r} is invalid; allowed: distinct envs of {', '.join(SIGNAL_ENVS)} (the signalised scenes' envs)")
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes = {args.episodes} is invalid; allowed: an integer >= 1")
     torch.set_num_threads(1)
     total = collections.Counter()
     runs = played = 0
     for text in args.policies:
         policy = load_policy(text)  # once per policy, for every env and scene
         for env_id in envs:
+            if BACKENDS[env_id] not in policy.backends:
+                print(f"{text} {env_id}: left out (not its backend)", flush=True)
+                continue
             for scene in SCENES:
                 classes, speeds = red_light_runs(policy, text, env_id, scene, args.episodes, RECIPE_SEED_BASE)
                 n = sum(classes.values())

@@ -257,3 +257,25 @@ def test_jaywalkers_ignore_the_signal_on_crosswalk_v0():
     (ped,) = env.unwrapped.last_snapshot.pedestrians
     env.close()
     assert ped.state == CROSSING  # on red, 20 m from the signalised crosswalk
+
+
+def test_red_light_runs_counts_the_constant_rules_runs_and_refuses_bad_input_in_one_line():
+    """benchmarks/red_light_runs.py: the constant rule runs red lights, the yield rule none; a bad
+    --envs or --episodes is one line naming the flag."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = str(Path(__file__).parent.parent / "benchmarks" / "red_light_runs.py")
+
+    def run(*args):
+        return subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=300)
+
+    played = run("rule:constant", "rule:yield", "--envs", "crosswalk-v0", "--episodes", "6")
+    assert played.returncode == 0, played.stderr
+    lines = dict(line.split(": ", 1) for line in played.stdout.splitlines() if line.startswith("rule:"))
+    constant = sum(int(lines[f"rule:constant crosswalk-v0 {s}"].split()[0]) for s in ("signalised", "signalised_violators"))
+    assert constant >= 1 and lines["rule:yield crosswalk-v0 signalised"].startswith("0 runs in 6 episodes")
+    for args, flag in ((["--episodes", "0"], "--episodes = 0 is invalid"), (["--envs", "sumo-intersection-v0"], "--envs: 'sumo-intersection-v0'")):
+        bad = run("rule:constant", *args)
+        assert bad.returncode != 0 and flag in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

@@ -279,3 +279,31 @@ def test_red_light_runs_counts_the_constant_rules_runs_and_refuses_bad_input_in_
     for args, flag in ((["--episodes", "0"], "--episodes = 0 is invalid"), (["--envs", "sumo-intersection-v0"], "--envs: 'sumo-intersection-v0'")):
         bad = run("rule:constant", *args)
         assert bad.returncode != 0 and flag in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_red_light_replay_shows_a_dqn_cells_q_values_and_refuses_other_policies(tmp_path):
+    """benchmarks/red_light_replay.py: a DQN cell's Q-values before its red-light runs (or that it
+    ran none); a rule, or --runs 0, is one line."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from hcdqn.cli import main
+
+    assert main(["train", "--scene", "signalised", "--steps", "300", "--episodes", "1", "--out", str(tmp_path), "--no-progress", "--no-plots"]) == 0
+    cell = str(next((tmp_path / "cells").iterdir()))
+    script = str(Path(__file__).parent.parent / "benchmarks" / "red_light_replay.py")
+
+    def run(*args):
+        return subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=300)
+
+    shown = run(cell, "--episodes", "4", "--runs", "4", "--steps", "3")
+    assert shown.returncode == 0, shown.stderr
+    lines = shown.stdout.splitlines()
+    assert "Q-values of the accelerations [-6.0, -3.0, -1.0, 0.0, 1.0, 2.0] m/s^2" in lines[0]
+    runs = [line for line in lines if line.startswith("episode ")]
+    assert runs or lines[-1] == "no red-light run in 4 episodes"
+    assert all(line.count("Q [") == 1 for line in lines[1:] if line.startswith("  t "))
+    for args, message in ((["rule:yield"], "no run.json"), ([cell, "--runs", "0"], "--runs = 0 is invalid")):
+        bad = run(*args)
+        assert bad.returncode != 0 and message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

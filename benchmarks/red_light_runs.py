@@ -89,6 +89,8 @@ def main() -> None:
     runs = played = 0
     for text in args.policies:
         policy = load_policy(text)  # once per policy, for every env and scene
+        if not any(BACKENDS[env_id] in policy.backends for env_id in envs):
+            raise ConfigError(f"POLICY {text}: runs on no env of --envs ({', '.join(envs)}); allowed: --envs of its backends")
         for env_id in envs:
             if BACKENDS[env_id] not in policy.backends:
                 print(f"{text} {env_id}: left out (not its backend)", flush=True)

@@ -44,6 +44,32 @@ def test_angles_that_print_alike_are_two_cells_in_two_folders(tmp_path, workers)
     assert sorted(rows["svo_deg"].unique()) == [45.0, 45.0000001]
 
 
+def test_a_folder_recorded_before_a_key_was_added_resumes_and_another_value_is_refused(tmp_path, capsys):
+    """A key added later (here signal.end_on_red_light_run) is absent from the experiment a folder of
+    before recorded: at the value that plays as before, the folder is still the same experiment."""
+    assert compare(tmp_path, "--agents", "yield", "--svo", "45", "--scene", "signalised") == 0
+    store = ResultsStore.open(tmp_path, "experiment")
+    recorded = store.experiment()
+    store.close()
+
+    def record(end_on) -> None:
+        experiment = json.loads(json.dumps(recorded))
+        signal = experiment["env_configs"]["crosswalk-v0"]["signal"]
+        signal.pop("end_on_red_light_run")
+        if end_on is not None:
+            signal["end_on_red_light_run"] = end_on
+        db = sqlite3.connect(tmp_path / "results.sqlite")
+        with db:
+            db.execute("UPDATE meta SET value = ? WHERE key = 'experiment'", (json.dumps(experiment),))
+        db.close()
+
+    record(None)  # as an hcdqn before the key wrote it
+    assert compare(tmp_path, "--agents", "yield", "--svo", "45", "--scene", "signalised", "--resume") == 0
+    record(True)  # another experiment
+    assert compare(tmp_path, "--agents", "yield", "--svo", "45", "--scene", "signalised", "--resume") == 2
+    assert "differs at 'env_configs.crosswalk-v0.signal.end_on_red_light_run'" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("cells, variants", [
     ([{"agent": "dqn", "svo": 45, "variant": "a"}, {"agent": "dqn", "svo": 45}], [{"name": "a", "dqn": {"gamma": 0.9}}]),
     ([{"agent": "dqn", "svo": 45, "variant": "a"}, {"agent": "dqn", "svo": 45, "variant": "b"}],

@@ -96,13 +96,25 @@ def _scene_keys(env_id: str, config_json: str) -> str:
     keys = {k: copy.deepcopy(v) for k, v in resolved.items() if k in SCHEMA}
     keys.get("svo", {}).pop("angle_deg", None)
     keys.get("sumo", {}).pop("driver", None)
-    # keys added later, at the value that plays the scenes of before they existed, stay out: those scenes keep their ids
+    return json.dumps(canonical(without_keys_added_later(keys)), sort_keys=True)  # scenes of before keep their ids
+
+
+def without_keys_added_later(config: dict) -> dict:
+    """`config` without the keys added later (``KEYS_ADDED_LATER``) where they hold the value that
+    plays as before they existed, or are absent (a config recorded before them): a section whose
+    other keys are their defaults goes whole."""
+    def without_added_keys(tables: dict) -> dict:
+        out = copy.deepcopy(tables)
+        for section, key, before in KEYS_ADDED_LATER:
+            if key is not None and isinstance(out.get(section), dict) and out[section].get(key, before) == before:
+                out[section].pop(key, None)
+        return out
+
+    out = without_added_keys(config)
     for section, key, before in KEYS_ADDED_LATER:
-        if key is None and keys.get(section) == before:
-            del keys[section]
-        elif key is not None and keys.get(section, {}).get(key) == before:
-            del keys[section][key]
-    return json.dumps(canonical(keys), sort_keys=True)
+        if key is None and section in out and out[section] == without_added_keys({section: before})[section]:
+            del out[section]
+    return out
 
 
 def scene_identity(env_id: str, name: str, config: dict) -> dict:

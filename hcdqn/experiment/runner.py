@@ -11,7 +11,7 @@ import pandas as pd
 
 from hcdqn.agents.dqn import resolve_device
 from hcdqn.errors import ConfigError
-from hcdqn.experiment.configs import env_config, resolved_env_config, scene_identity
+from hcdqn.experiment.configs import env_config, resolved_env_config, scene_identity, without_keys_added_later
 from hcdqn.experiment.evaluation import with_source
 from hcdqn.experiment.kinds import AGENT_KINDS
 from hcdqn.experiment.spec import Cell, ExperimentSpec
@@ -117,9 +117,16 @@ def provenance(store: ResultsStore) -> dict:
             "started": last["started"]}  # fmt: skip
 
 
+def comparable(experiment: dict) -> dict:
+    """`experiment` (``resolved_experiment``, recorded or new) with its env configs' keys added later
+    dropped where they play as before them (``without_keys_added_later``): a folder of before resumes."""
+    configs = experiment.get("env_configs", {})
+    return {**experiment, "env_configs": {env: without_keys_added_later(config) for env, config in configs.items()}}
+
+
 def check_same_experiment(recorded: dict, resolved: dict, out: Path, resume: bool) -> None:
     """Refuse a run whose experiment differs from the one the folder holds."""
-    key = first_difference(recorded, canonical(json.loads(json.dumps(resolved, default=str))))
+    key = first_difference(comparable(recorded), comparable(canonical(json.loads(json.dumps(resolved, default=str)))))
     if key is not None:
         flag = "--resume" if resume else "--out"
         raise ConfigError(

@@ -18,8 +18,7 @@ its right has +pi/2, also on the exit arm of a turn.
 Observation (float32, every entry in [-1, 1]; values are clipped)
 ------------------------------------------------------------------
 ``observation.layout`` versions it: layout 2 adds ``hidden_curb``, layout 3 (the default) the
-signal, layout 4 the time to its stop line; a checkpoint saved before layouts were versioned is
-layout 1 (``hcdqn.experiment.folder``).
+signal; a checkpoint saved before layouts were versioned is layout 1 (``hcdqn.experiment.folder``).
 
 index        field (name)            scale
 0            ego speed (ego_speed)   / observation.speed_scale_mps (20 m/s)
@@ -33,10 +32,8 @@ index        field (name)            scale
              whose stop line is that crosswalk's near edge); all 0 without a signal or once the
              front bumper is past the stop line
 8            (layout 3) time until the cars' light changes (signal_change) / time_scale_s; 0 without
-9            (layout 4) time until the front bumper reaches the stop line at its speed (stop_line_tta)
-             / time_scale_s; 1 while the car stands still, 0 without a signal or once past the line
 then, for each of the K nearest pedestrians in the driver's sight (by distance to the bumper;
-absent ones all 0; E = 4 ego fields in layout 1, 5 in layout 2, 9 in layout 3, 10 in layout 4):
+absent ones all 0; E = 4 ego fields in layout 1, 5 in layout 2, 9 in layout 3):
 E + 9k + 0   presence (present)      1 or 0
        + 1   lon                     / distance_scale_m
        + 2   lat                     / lateral_scale_m (10 m)
@@ -66,9 +63,9 @@ from hcdqn.occlusion import hidden_curb, hidden_pedestrians
 from hcdqn.traffic_signal import CAR_LIGHTS, SignalState, stop_line
 
 WAITING, CROSSING, DONE = 0, 1, 2
-SIGNAL_FIELDS = ("signal_green", "signal_yellow", "signal_red", "signal_change", "stop_line_tta")
+SIGNAL_FIELDS = ("signal_green", "signal_yellow", "signal_red", "signal_change")
 EGO_FIELDS = ("ego_speed", "ego_accel", "crosswalk_near", "crosswalk_far", "hidden_curb", *SIGNAL_FIELDS)
-LAYOUTS = {1: EGO_FIELDS[:4], 2: EGO_FIELDS[:5], 3: EGO_FIELDS[:9], 4: EGO_FIELDS}  # observation.layout -> its ego fields
+LAYOUTS = {1: EGO_FIELDS[:4], 2: EGO_FIELDS[:5], 3: EGO_FIELDS}  # observation.layout -> its ego fields
 PEDESTRIAN_FIELDS = ("present", "lon", "lat", "v_lon", "v_lat", "cos_heading", "sin_heading", "in_crosswalk", "tta")
 
 
@@ -190,7 +187,6 @@ class ObservedScene(NamedTuple):
     hidden_curb: float = 0.0  # share of the next crosswalk's waiting places hidden (layouts 2, 3; else 0)
     signal: str | None = None  # the cars' light (layout 3): "green", "yellow" or "red"; None without a signal
     signal_change_s: float = 0.0  # until it changes [s] (up to time_scale_s)
-    stop_line_tta_s: float = 0.0  # until the bumper reaches the stop line [s] (layout 4; time_scale_s standing still)
 
 
 def layout_of_size(size: int) -> tuple[int, int] | None:
@@ -224,7 +220,7 @@ class ObservationLayout:
         self.scales = {
             "ego_speed": self.speed_scale, "ego_accel": self.accel_scale, "crosswalk_near": self.d_scale,
             "crosswalk_far": self.d_scale, "hidden_curb": 1.0, "signal_green": 1.0, "signal_yellow": 1.0,
-            "signal_red": 1.0, "signal_change": self.t_scale, "stop_line_tta": self.t_scale, "present": 1.0, "lon": self.d_scale, "lat": self.lat_scale,
+            "signal_red": 1.0, "signal_change": self.t_scale, "present": 1.0, "lon": self.d_scale, "lat": self.lat_scale,
             "v_lon": self.v_scale, "v_lat": self.v_scale, "cos_heading": 1.0, "sin_heading": 1.0,
             "in_crosswalk": 1.0, "tta": self.t_scale,
         }  # fmt: skip
@@ -255,14 +251,11 @@ class ObservationLayout:
         if self.version >= 2:
             values.append(hidden_curb(snapshot, zone))
         if self.version >= 3:
-            signal, line = snapshot.signal, stop_line(snapshot) if snapshot.signal is not None else 0.0
-            if signal is None or ego.s > line:  # none, or the car is past its stop line
-                values += (0.0,) * (len(self.ego_fields) - 5)
+            signal = snapshot.signal
+            if signal is None or ego.s > stop_line(snapshot):  # none, or the car is past its stop line
+                values += (0.0, 0.0, 0.0, 0.0)
             else:
                 values += (*(1.0 if signal.car == light else 0.0 for light in CAR_LIGHTS), _clip(signal.to_change_s / self.t_scale))
-                if self.version >= 4:
-                    tta = time_to_arrival(line - ego.s, ego.speed, ego.length)
-                    values.append(1.0 if tta == math.inf else _clip(tta / self.t_scale))
         hidden = hidden_pedestrians(snapshot)
         nearest = [p for p in sorted_pedestrians(snapshot) if p.id not in hidden][: self.k]
         for ped in nearest:
@@ -300,5 +293,4 @@ class ObservationLayout:
             values[ego["crosswalk_near"]], values[ego["crosswalk_far"]], pedestrians,
             float(values[ego["hidden_curb"]]) if "hidden_curb" in ego else 0.0,
             signal, float(values[ego["signal_change"]]) if signal else 0.0,
-            float(values[ego["stop_line_tta"]]) if signal and "stop_line_tta" in ego else 0.0,
         )  # fmt: skip

@@ -372,7 +372,7 @@ SCHEMA: dict[str, Any] = {
     },
     "observation": {
         "pedestrians": Field(4, "int", 1, 32, help="K, the number of nearest pedestrians observed"),
-        "layout": Field(3, "int", 1, 4, help="the observation layout's version (hcdqn.interface): 2 adds hidden_curb, 3 the signal, 4 the time to its stop line"),
+        "layout": Field(3, "int", 1, 3, help="the observation layout's version (hcdqn.interface): 2 adds hidden_curb, 3 the signal"),
         "distance_scale_m": Field(150.0, "float", 1.0, 1000.0),
         "lateral_scale_m": Field(10.0, "float", 1.0, 100.0),
         "speed_scale_mps": Field(20.0, "float", 1.0, 100.0),
@@ -623,7 +623,7 @@ def check_consistency(config: dict) -> None:
     if signalised and config["observation"]["layout"] < 3:
         raise ConfigError(
             f"signal.enabled = true is invalid with observation.layout = {config['observation']['layout']}; allowed: "
-            "observation.layout = 3 or 4, whose observation holds the signal"
+            "observation.layout = 3, whose observation holds the signal"
         )
     check_observation_scales(config)
 

@@ -33,7 +33,6 @@ def test_spaces_shapes_and_bounds():
     layout1 = resolve_config({"observation": {"pedestrians": 8, "layout": 1}})  # a checkpoint's from before hidden_curb
     assert observation_space(layout1).shape == (4 + 9 * 8,) and "hidden_curb" not in ObservationLayout(layout1).names()
     assert layout_of_size(4 + 9 * 8) == (1, 8) and layout_of_size(5 + 9 * 8) == (2, 8) and layout_of_size(9 + 9 * 8) == (3, 8)
-    assert layout_of_size(10 + 9 * 8) == (4, 8)
     assert layout_of_size(7) is None
 
 

@@ -78,24 +78,6 @@ def test_the_observation_holds_the_light_ahead():
     assert list(layout.encode(snap)[5:9]) == [0.0] * 4 and layout.decode(layout.encode(snap)).signal is None
 
 
-
-def test_layout_4_adds_the_time_to_the_stop_line():
-    layout = ObservationLayout(resolve_config({"signal": {"enabled": True}, "observation": {"layout": 4}}))
-    assert layout.size == 46 and layout.names()[5:10] == ["signal_green", "signal_yellow", "signal_red", "signal_change", "stop_line_tta"]
-    snap = snapshot(s=100.0, speed=9.0)
-    snap.crosswalks = [(118.0, 122.0)]
-    snap.signal = PedestrianSignal(SIGNAL).at(21.0)  # yellow, 2.5 s left; 18 m to go at 9 m/s: 2 s
-    obs = layout.encode(snap)
-    assert list(obs[5:10]) == pytest.approx([0.0, 1.0, 0.0, 0.25, 0.2])
-    assert layout.decode(obs).stop_line_tta_s == pytest.approx(2.0) and layout.decode(obs).signal == YELLOW
-    assert list(obs[10:]) == list(ObservationLayout(SIGNAL).encode(snap)[9:])  # the pedestrians as in layout 3
-    snap.ego.speed = 0.0  # standing still: never, as a pedestrian's tta
-    assert layout.encode(snap)[9] == 1.0
-    snap.ego.s = 118.5  # over its stop line: no signal field
-    assert list(layout.encode(snap)[5:10]) == [0.0] * 5
-    snap.signal = None
-    assert list(layout.encode(snap)[5:10]) == [0.0] * 5 and layout.decode(layout.encode(snap)).stop_line_tta_s == 0.0
-
 def test_sumo_states_of_a_phase():
     assert sumo_state(SignalPhase(1.0, GREEN, False), (0, 1), (2,)) == "GGr"
     assert sumo_state(SignalPhase(1.0, RED, True), (1, 2), (0,)) == "Grr"

@@ -12,6 +12,7 @@ import hcdqn  # noqa: F401
 from hcdqn.cli import main
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import ExperimentSpec
+from hcdqn.experiment.runner import check_same_experiment
 from hcdqn.report import report
 from hcdqn.store import ResultsStore, content_key, read_episodes
 from helpers import cell_dir, run_name
@@ -68,6 +69,14 @@ def test_a_folder_recorded_before_a_key_was_added_resumes_and_another_value_is_r
     record(True)  # another experiment
     assert compare(tmp_path, "--agents", "yield", "--svo", "45", "--scene", "signalised", "--resume") == 2
     assert "differs at 'env_configs.crosswalk-v0.signal.end_on_red_light_run'" in capsys.readouterr().err
+
+    before_section = json.loads(json.dumps(recorded))  # a whole section added later, absent
+    del before_section["env_configs"]["crosswalk-v0"]["perception"]
+    check_same_experiment(before_section, recorded, tmp_path, resume=True)
+    noisy = json.loads(json.dumps(recorded))
+    noisy["env_configs"]["crosswalk-v0"]["perception"]["latency_steps"] = 1
+    with pytest.raises(ConfigError, match=r"differs at 'env_configs\.crosswalk-v0\.perception\.latency_steps'"):
+        check_same_experiment(before_section, noisy, tmp_path, resume=True)  # named by its key, not its section
 
 
 @pytest.mark.parametrize("cells, variants", [

@@ -117,6 +117,20 @@ def without_keys_added_later(config: dict) -> dict:
     return out
 
 
+def with_keys_added_later(config: dict) -> dict:
+    """`config` with each key added later (``KEYS_ADDED_LATER``) that it lacks (a config recorded
+    before the key existed) at the value that plays as before it: whole sections first, then keys,
+    so that a config of before and one of now compare key by key."""
+    out = copy.deepcopy(config)
+    for section, key, before in KEYS_ADDED_LATER:
+        if key is None:
+            out.setdefault(section, copy.deepcopy(before))
+    for section, key, before in KEYS_ADDED_LATER:
+        if key is not None and isinstance(out.get(section), dict):
+            out[section].setdefault(key, copy.deepcopy(before))
+    return out
+
+
 def scene_identity(env_id: str, name: str, config: dict) -> dict:
     """A scene of an evaluation: its name, its keys and their hash (``scene_id``)."""
     keys = scene_keys(env_id, config)

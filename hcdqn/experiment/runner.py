@@ -11,7 +11,7 @@ import pandas as pd
 
 from hcdqn.agents.dqn import resolve_device
 from hcdqn.errors import ConfigError
-from hcdqn.experiment.configs import env_config, resolved_env_config, scene_identity, without_keys_added_later
+from hcdqn.experiment.configs import env_config, resolved_env_config, scene_identity, with_keys_added_later
 from hcdqn.experiment.evaluation import with_source
 from hcdqn.experiment.kinds import AGENT_KINDS
 from hcdqn.experiment.spec import Cell, ExperimentSpec
@@ -118,10 +118,11 @@ def provenance(store: ResultsStore) -> dict:
 
 
 def comparable(experiment: dict) -> dict:
-    """`experiment` (``resolved_experiment``, recorded or new) with its env configs' keys added later
-    dropped where they play as before them (``without_keys_added_later``): a folder of before resumes."""
+    """`experiment` (``resolved_experiment``, recorded or new) with the keys added later that its env
+    configs lack at the value that plays as before them (``with_keys_added_later``): a folder of
+    before resumes, and a difference is named by its key."""
     configs = experiment.get("env_configs", {})
-    return {**experiment, "env_configs": {env: without_keys_added_later(config) for env, config in configs.items()}}
+    return {**experiment, "env_configs": {env: with_keys_added_later(config) for env, config in configs.items()}}
 
 
 def check_same_experiment(recorded: dict, resolved: dict, out: Path, resume: bool) -> None:

@@ -22,6 +22,8 @@ hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has
 time (``--limit``; 5x its whole run where hcdqn never reached the bar), and then its best figure
 is printed.
 The summary gives the median and the worst ratio of SB3's time to hcdqn's over the seeds.
+``--save DIR`` writes hcdqn's best network of each seed as TorchScript, a POLICY of
+``hcdqn benchmark`` and of ``benchmarks/failures.py`` (which classes its failed episodes).
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from __future__ import annotations
 import argparse
 import copy
 import time
+import warnings
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -42,10 +46,13 @@ from hcdqn.agents.pqn import train as train_pqn
 from hcdqn.cli import key_values
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import EVAL_SEED_BASE, ExperimentSpec, env_config, make_env, play_episodes
+from hcdqn.experiment.configs import resolved_env_config
 from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, validation_seed_base
 from hcdqn.experiment.kinds import VALIDATION_ENVS
 from hcdqn.experiment.spec import VALIDATION_SELECTIONS
+from hcdqn.interface import observation_space
 from hcdqn.registration import BACKENDS
+from hcdqn.results import ensure_writable
 
 SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
 BAR_SEED_BASE = EVAL_SEED_BASE  # the bar's episodes; --episode-seeds validation: recipe searches' own
@@ -178,6 +185,15 @@ class GreedyQ:
         return actions if obs.ndim > 1 else int(actions[0])
 
 
+def save_network(run: Run, path: Path) -> None:
+    """`run`'s best network as TorchScript (traced: it takes a batch of any size)."""
+    net = run.best_policy.net
+    example = torch.zeros(VALIDATION_ENVS, observation_space(resolved_env_config(run.env_id, run.config)).shape[0])
+    with warnings.catch_warnings():  # torch marks TorchScript as deprecated in favour of torch.export
+        warnings.simplefilter("ignore")
+        torch.jit.save(torch.jit.trace(net, example), str(path))
+
+
 class SB3Policy:
     """An SB3 model or policy, acting greedily (``predict`` with ``deterministic=True``)."""
 
@@ -277,6 +293,7 @@ def main() -> None:
     parser.add_argument("--validation-episodes", type=int, default=SPEC.validation_episodes, help="at least 1")
     parser.add_argument("--validation-selection", default=SPEC.validation_selection, choices=VALIDATION_SELECTIONS)
     parser.add_argument("--hcdqn-only", action="store_true", help="no SB3 runs: hcdqn's time and steps to the bar (recipe searches)")
+    parser.add_argument("--save", type=Path, default=None, metavar="DIR", help="hcdqn's best network of each seed, as TorchScript, in DIR")
     parser.add_argument("--episode-seeds", default="evaluation", choices=tuple(EPISODE_SEED_BASES),
                         help="the bar's episodes: the evaluation seeds, or validation (3,000,000 + i) to choose a recipe")  # fmt: skip
     args = parser.parse_args()
@@ -284,6 +301,8 @@ def main() -> None:
         parser.error(f"--validation-episodes = {args.validation_episodes} is invalid; allowed: at least 1")
     if not args.hcdqn_only:
         require("stable_baselines3", "bench")  # before hcdqn's run, which takes minutes
+    if args.save is not None:
+        ensure_writable(args.save, "--save")
     torch.set_num_threads(1)
     SPEC = ExperimentSpec(validation_episodes=args.validation_episodes, validation_selection=args.validation_selection)
     BAR_SEED_BASE = EPISODE_SEED_BASES[args.episode_seeds]
@@ -296,6 +315,10 @@ def main() -> None:
     for seed in seeds:
         print(f"seed {seed}", flush=True)
         ours = hcdqn_run(args.env, config, seed, args.budget, args.check_every, args.episodes, args.agent, recipe)
+        if args.save is not None:
+            path = args.save / f"{args.env}__hcdqn_{args.agent}__seed{seed}.pt"
+            save_network(ours, path)
+            print(f"  {ours.name:18s} best network saved: {path}", flush=True)
         limit = args.limit * (ours.reached[1] if ours.reached else ours.clock.elapsed())
         runs = [ours] + [sb3_run(args.env, config, seed, args.budget, args.check_every, args.episodes, limit, encoder)
                          for encoder in (True, False) if not args.hcdqn_only]  # fmt: skip

@@ -63,7 +63,7 @@ class PedestrianSetEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         ego_in = torch.cat((x[:, : self.ego_dim], x[:, self.obs_dim :]), dim=1)
-        slots = x[:, self.ego_dim : self.obs_dim].reshape(len(x), self.k, SLOT)
+        slots = x[:, self.ego_dim : self.obs_dim].reshape(-1, self.k, SLOT)  # -1: a traced network takes any batch
         present = slots[:, :, PRESENT] > 0.5  # (batch, K)
         ego = self.ego(ego_in)
         peds = self.pedestrian(slots)

@@ -1,0 +1,118 @@
+"""How a policy's episodes fail: each episode that is not a success, classed by how it ended, with
+the episode seeds of each class, to replay.
+
+    python benchmarks/failures.py POLICY [POLICY ...] [--env crosswalk-v0] [--scene default]
+        [--episodes 500] [--episode-seeds validation] [--show 5]
+
+POLICY is anything ``hcdqn benchmark`` takes (a cell folder, an SB3 .zip, a TorchScript file such
+as ``bench_time_to_policy.py --save`` writes, ``rule:NAME``, ...), played as ``hcdqn benchmark``
+plays it, one episode after another. The classes:
+
+- ``collision``: the car touched a pedestrian;
+- ``ran a red light``: a red-light run, without a collision;
+- ``timed out before / on / after the crosswalk``: where the car was when the time ran out, against
+  its route's first crosswalk (on it: the front bumper beyond the near edge, the rear not beyond
+  the far edge), ``standing`` below 0.1 m/s, and ``no pedestrian in view`` where its last
+  observation held none.
+
+The episodes are the recipe-search seeds 3,000,000 + i (``--episode-seeds validation``), or the
+evaluation seeds 1,000,000 + i (``evaluation``: the bar's episodes of ``bench_time_to_policy.py``,
+to look at, never to choose a recipe on). An edge case (``--scene edge:NAME``) plays its grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import functools
+
+import torch
+
+from hcdqn.errors import ConfigError
+from hcdqn.experiment import make_env
+from hcdqn.experiment.benchmark import LOCKSTEP_ENVS, Pair, pair_config, pair_scene
+from hcdqn.experiment.configs import crossing_env, resolved_env_config
+from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, act_in_blocks
+from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
+from hcdqn.interface import ObservationLayout
+from hcdqn.registration import BACKENDS
+
+STANDING_MPS = 0.1
+
+
+def failure(metrics: dict, truncated: bool, snapshot, seen: int) -> str | None:
+    """How an episode ended if it was not a success (None if it was): its class."""
+    if metrics["success"]:
+        return None
+    if metrics["collision"]:
+        return "collision"
+    if metrics["red_light_runs"]:
+        return "ran a red light"
+    if not truncated or not snapshot.crosswalks:
+        return "other"
+    near, far = snapshot.crosswalks[0]
+    ego = snapshot.ego
+    where = "after" if ego.s - ego.length > far else "on" if ego.s > near else "before"
+    notes = [note for note, holds in (("standing", ego.speed < STANDING_MPS), ("no pedestrian in view", not seen)) if holds]
+    return f"timed out {where} the crosswalk" + (f", {', '.join(notes)}" if notes else "")
+
+
+def failures(policy: BenchmarkPolicy, text: str, env_id: str, scene: str, episodes: int, seed_base: int) -> tuple[dict, int]:
+    """The seeds of `policy`'s (POLICY `text`) failed episodes by class, and how many it played."""
+    pair = Pair(text, None, None, env_id, scene, episodes, seed_base, 45.0)
+    config = pair_config(policy, pair)
+    options = pair_scene(pair, config)[1]
+    resolved = resolved_env_config(env_id, config)
+    layout = ObservationLayout(resolved)
+    actor = policy.actor(resolved)
+    actor = functools.partial(act_in_blocks, actor, LOCKSTEP_ENVS) if policy.in_blocks else actor
+    played = len(options) if options is not None else episodes
+    classes = collections.defaultdict(list)
+    env = make_env(env_id, config)
+    try:
+        for i in range(played):
+            obs, _ = env.reset(seed=seed_base + i, options=options[i] if options is not None else None)
+            terminated = truncated = False
+            while not (terminated or truncated):
+                obs, _, terminated, truncated, info = env.step(int(actor(obs[None])[0]))
+            seen = len(layout.decode(obs).pedestrians)
+            kind = failure(info["metrics"], truncated and not terminated, crossing_env(env).last_snapshot, seen)
+            if kind is not None:
+                classes[kind].append(seed_base + i)
+    finally:
+        env.close()
+    return classes, played
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policies", nargs="+", metavar="POLICY")
+    parser.add_argument("--env", default="crosswalk-v0")
+    parser.add_argument("--scene", default="default")
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--episode-seeds", default="validation", choices=tuple(EPISODE_SEED_BASES))
+    parser.add_argument("--show", type=int, default=5, help="seeds shown per class")
+    args = parser.parse_args()
+    if args.env not in BACKENDS:
+        raise ConfigError(f"--env {args.env!r} is invalid; allowed: {', '.join(BACKENDS)}")
+    for flag, value, least in (("--episodes", args.episodes, 1), ("--show", args.show, 0)):
+        if value < least:
+            raise ConfigError(f"{flag} = {value} is invalid; allowed: an integer >= {least}")
+    torch.set_num_threads(1)
+    for text in args.policies:
+        policy = load_policy(text)
+        if BACKENDS[args.env] not in policy.backends:
+            raise ConfigError(f"POLICY {text}: does not run on {args.env}; allowed: an env of its backends ({', '.join(policy.backends)})")
+        classes, played = failures(policy, text, args.env, args.scene, args.episodes, EPISODE_SEED_BASES[args.episode_seeds])
+        failed = sum(len(seeds) for seeds in classes.values())
+        print(f"{text} {args.env} {args.scene}: {failed} of {played} episodes failed", flush=True)
+        for kind, seeds in sorted(classes.items(), key=lambda item: -len(item[1])):
+            shown = ", ".join(map(str, seeds[: args.show])) + (", ..." if len(seeds) > args.show else "")
+            print(f"  {len(seeds):4d} {kind}" + (f" (seeds {shown})" if args.show else ""), flush=True)
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except ConfigError as exc:
+        raise SystemExit(f"failures.py: error: {exc}") from None

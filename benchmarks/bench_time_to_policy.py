@@ -189,8 +189,9 @@ def save_network(run: Run, path: Path) -> None:
     """`run`'s best network as TorchScript (traced: it takes a batch of any size)."""
     net = run.best_policy.net
     example = torch.zeros(VALIDATION_ENVS, observation_space(resolved_env_config(run.env_id, run.config)).shape[0])
-    with warnings.catch_warnings():  # torch marks TorchScript as deprecated in favour of torch.export
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.export; attention's shape checks warn when traced
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
         torch.jit.save(torch.jit.trace(net, example), str(path))
 
 
@@ -293,7 +294,7 @@ def main() -> None:
     parser.add_argument("--validation-episodes", type=int, default=SPEC.validation_episodes, help="at least 1")
     parser.add_argument("--validation-selection", default=SPEC.validation_selection, choices=VALIDATION_SELECTIONS)
     parser.add_argument("--hcdqn-only", action="store_true", help="no SB3 runs: hcdqn's time and steps to the bar (recipe searches)")
-    parser.add_argument("--save", type=Path, default=None, metavar="DIR", help="hcdqn's best network of each seed, as TorchScript, in DIR")
+    parser.add_argument("--save", default=None, metavar="DIR", help="hcdqn's best network of each seed, as TorchScript, in DIR")
     parser.add_argument("--episode-seeds", default="evaluation", choices=tuple(EPISODE_SEED_BASES),
                         help="the bar's episodes: the evaluation seeds, or validation (3,000,000 + i) to choose a recipe")  # fmt: skip
     args = parser.parse_args()
@@ -301,8 +302,7 @@ def main() -> None:
         parser.error(f"--validation-episodes = {args.validation_episodes} is invalid; allowed: at least 1")
     if not args.hcdqn_only:
         require("stable_baselines3", "bench")  # before hcdqn's run, which takes minutes
-    if args.save is not None:
-        ensure_writable(args.save, "--save")
+    save = ensure_writable(args.save, "--save") if args.save is not None else None
     torch.set_num_threads(1)
     SPEC = ExperimentSpec(validation_episodes=args.validation_episodes, validation_selection=args.validation_selection)
     BAR_SEED_BASE = EPISODE_SEED_BASES[args.episode_seeds]
@@ -315,8 +315,8 @@ def main() -> None:
     for seed in seeds:
         print(f"seed {seed}", flush=True)
         ours = hcdqn_run(args.env, config, seed, args.budget, args.check_every, args.episodes, args.agent, recipe)
-        if args.save is not None:
-            path = args.save / f"{args.env}__hcdqn_{args.agent}__seed{seed}.pt"
+        if save is not None:
+            path = save / f"{args.env}__hcdqn_{args.agent}__seed{seed}.pt"
             save_network(ours, path)
             print(f"  {ours.name:18s} best network saved: {path}", flush=True)
         limit = args.limit * (ours.reached[1] if ours.reached else ours.clock.elapsed())

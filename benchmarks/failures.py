@@ -11,9 +11,9 @@ plays it, one episode after another. The classes:
 - ``collision``: the car touched a pedestrian;
 - ``ran a red light``: a red-light run, without a collision;
 - ``timed out before / on / after the crosswalk``: where the car was when the time ran out, against
-  its route's first crosswalk (on it: the front bumper beyond the near edge, the rear not beyond
-  the far edge), ``standing`` below 0.1 m/s, and ``no pedestrian in view`` where its last
-  observation held none.
+  the first crosswalk of its route that its rear had not cleared (on it: the front bumper beyond
+  the near edge; on a route with several, "crosswalk 2 of 2" and "after the last crosswalk"),
+  ``standing`` below 0.1 m/s, and ``no pedestrian in view`` where its last observation held none.
 
 The episodes are the recipe-search seeds 3,000,000 + i (``--episode-seeds validation``), or the
 evaluation seeds 1,000,000 + i (``evaluation``: the bar's episodes of ``bench_time_to_policy.py``,
@@ -34,6 +34,7 @@ from hcdqn.experiment.benchmark import LOCKSTEP_ENVS, Pair, pair_config, pair_sc
 from hcdqn.experiment.configs import crossing_env, resolved_env_config
 from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, act_in_blocks
 from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
+from hcdqn.experiment.edge_cases import EDGE_CASES, EDGE_PREFIX
 from hcdqn.interface import ObservationLayout
 from hcdqn.registration import BACKENDS
 
@@ -50,11 +51,15 @@ def failure(metrics: dict, truncated: bool, snapshot, seen: int) -> str | None:
         return "ran a red light"
     if not truncated or not snapshot.crosswalks:
         return "other"
-    near, far = snapshot.crosswalks[0]
-    ego = snapshot.ego
-    where = "after" if ego.s - ego.length > far else "on" if ego.s > near else "before"
-    notes = [note for note, holds in (("standing", ego.speed < STANDING_MPS), ("no pedestrian in view", not seen)) if holds]
-    return f"timed out {where} the crosswalk" + (f", {', '.join(notes)}" if notes else "")
+    crosswalks, rear = snapshot.crosswalks, snapshot.ego.s - snapshot.ego.length
+    ahead = [i for i, (_, far) in enumerate(crosswalks) if far > rear]  # not cleared (``interface.next_crosswalk``)
+    if not ahead:
+        where = "after the crosswalk" if len(crosswalks) == 1 else "after the last crosswalk"
+    else:
+        name = "the crosswalk" if len(crosswalks) == 1 else f"crosswalk {ahead[0] + 1} of {len(crosswalks)}"
+        where = f"{'on' if snapshot.ego.s > crosswalks[ahead[0]][0] else 'before'} {name}"
+    notes = [note for note, holds in (("standing", snapshot.ego.speed < STANDING_MPS), ("no pedestrian in view", not seen)) if holds]
+    return f"timed out {where}" + (f", {', '.join(notes)}" if notes else "")
 
 
 def failures(policy: BenchmarkPolicy, text: str, env_id: str, scene: str, episodes: int, seed_base: int) -> tuple[dict, int]:
@@ -98,11 +103,14 @@ def main() -> None:
     for flag, value, least in (("--episodes", args.episodes, 1), ("--show", args.show, 0)):
         if value < least:
             raise ConfigError(f"{flag} = {value} is invalid; allowed: an integer >= {least}")
+    if args.scene.startswith(EDGE_PREFIX) and args.scene.removeprefix(EDGE_PREFIX) not in EDGE_CASES:
+        raise ConfigError(f"--scene {args.scene!r} is invalid; allowed: a scene, or {', '.join(EDGE_PREFIX + c for c in EDGE_CASES)}")
     torch.set_num_threads(1)
-    for text in args.policies:
-        policy = load_policy(text)
+    policies = {text: load_policy(text) for text in args.policies}  # every one checked before any plays
+    for text, policy in policies.items():
         if BACKENDS[args.env] not in policy.backends:
             raise ConfigError(f"POLICY {text}: does not run on {args.env}; allowed: an env of its backends ({', '.join(policy.backends)})")
+    for text, policy in policies.items():
         classes, played = failures(policy, text, args.env, args.scene, args.episodes, EPISODE_SEED_BASES[args.episode_seeds])
         failed = sum(len(seeds) for seeds in classes.values())
         print(f"{text} {args.env} {args.scene}: {failed} of {played} episodes failed", flush=True)

@@ -174,6 +174,10 @@ def test_a_torchscript_file_of_q_values_or_of_actions(tmp_path):
     torch.jit.save(torch.jit.script(torch.nn.Linear(10, 6)), tmp_path / "small.pt")
     with pytest.raises(ConfigError, match=r"policy torchscript:small: fails on observations of shape \(2, 45\) \(.*mat1 and mat2 shapes cannot be multiplied"):
         benchmark(tmp_path / "small.pt", tmp_path / "c")
+    for width in (3, 10):  # Q-values for another action space, whatever their argmax
+        torch.jit.save(torch.jit.script(torch.nn.Linear(45, width)), tmp_path / f"q{width}.pt")
+        with pytest.raises(ConfigError, match=rf"policy torchscript:q{width}: returned {width} values per observation for the env's Discrete\(6\)"):
+            load_policy(str(tmp_path / f"q{width}.pt")).actor(RESOLVED)(obs)
 
 
 def test_a_module_callable_from_the_working_folder_and_workers(tmp_path, monkeypatch):

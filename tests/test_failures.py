@@ -45,6 +45,16 @@ def test_a_failed_episode_is_classed_by_how_it_ended(metrics, truncated, s, spee
     assert failure(metrics, truncated, ended(s, speed), seen) == expected
 
 
+@pytest.mark.parametrize("s, expected", [
+    (90.0, "before crosswalk 1 of 2"), (98.0, "on crosswalk 1 of 2"),  # its rear (4.5 m behind the bumper) still on the entry
+    (102.1, "before crosswalk 2 of 2"), (104.0, "on crosswalk 2 of 2"), (115.0, "after the last crosswalk"),
+])  # fmt: skip
+def test_on_a_route_of_two_crosswalks_a_time_out_names_the_one_not_cleared(s, expected):
+    snapshot = ended(s, 0.0)
+    snapshot.crosswalks = [(92.5, 96.5), (103.5, 107.5)]  # an intersection route's entry and exit
+    assert failure(OK, True, snapshot, 1) == f"timed out {expected}, standing"
+
+
 def test_a_policy_that_never_starts_times_out_before_the_crosswalk(tmp_path):
     (tmp_path / "brake.py").write_text("def act(obs):\n    return 0  # -6 m/s^2, always\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
@@ -56,9 +66,11 @@ def test_a_policy_that_never_starts_times_out_before_the_crosswalk(tmp_path):
     assert lines[1].endswith("(seeds 3000000, 3000001, ...)")
     assert lines[2] == "rule:yield crosswalk-v0 default: 0 of 3 episodes failed"
     for args, message in ((["--episodes", "0"], "--episodes = 0 is invalid"), (["--env", "x"], "--env 'x' is invalid"),
-                          (["--scene", "nope"], "scene 'nope' not found")):  # fmt: skip
+                          (["--scene", "nope"], "scene 'nope' not found"), (["--scene", "edge:nope"], "--scene 'edge:nope' is invalid"),
+                          (["rule:nope"], "rule:nope")):  # fmt: skip
         bad = run("failures.py", "rule:yield", *args)
         assert bad.returncode != 0 and message in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+        assert bad.stdout == ""  # refused before any policy plays
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")

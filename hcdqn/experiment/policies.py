@@ -9,6 +9,7 @@ action space, a file that does not load or a policy that answers badly is refuse
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import inspect
@@ -241,7 +242,7 @@ def torchscript_policy(path: Path) -> BenchmarkPolicy:
     name = f"torchscript:{path.stem}"
 
     @torch.inference_mode()
-    def act(obs: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray, n_actions: int) -> np.ndarray:
         try:
             out = module(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
         except RuntimeError as exc:  # TorchScript's message ends with the Python error
@@ -251,9 +252,13 @@ def torchscript_policy(path: Path) -> BenchmarkPolicy:
         if not isinstance(out, torch.Tensor) or out.ndim not in (1, 2):
             shape = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
             raise ConfigError(f"policy {name}: returned {shape}; allowed: a tensor (batch, actions) of Q-values or logits, or (batch,) of actions")
+        if out.ndim == 2 and out.shape[1] != n_actions:
+            raise ConfigError(f"policy {name}: returned {out.shape[1]} values per observation for the env's Discrete({n_actions}); "
+                              f"allowed: one Q-value or logit per action ({n_actions})")  # fmt: skip
         return (out.argmax(dim=1) if out.ndim == 2 else out).numpy()
 
-    return BenchmarkPolicy(name, {"form": "torchscript", "file": file_hash(path)}, lambda resolved: act)
+    identity = {"form": "torchscript", "file": file_hash(path)}
+    return BenchmarkPolicy(name, identity, lambda resolved: functools.partial(act, n_actions=int(action_space(resolved).n)))
 
 
 def callable_policy(text: str) -> BenchmarkPolicy:

@@ -24,15 +24,14 @@ from __future__ import annotations
 
 import argparse
 import collections
-import functools
 
 import torch
 
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import make_env
-from hcdqn.experiment.benchmark import LOCKSTEP_ENVS, Pair, pair_config, pair_scene
+from hcdqn.experiment.benchmark import Pair, lockstep_actor, pair_config, pair_scene
 from hcdqn.experiment.configs import crossing_env, resolved_env_config
-from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, act_in_blocks
+from hcdqn.experiment.evaluation import EPISODE_SEED_BASES
 from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
 from hcdqn.experiment.edge_cases import EDGE_CASES, EDGE_PREFIX
 from hcdqn.interface import ObservationLayout
@@ -69,8 +68,7 @@ def failures(policy: BenchmarkPolicy, text: str, env_id: str, scene: str, episod
     options = pair_scene(pair, config)[1]
     resolved = resolved_env_config(env_id, config)
     layout = ObservationLayout(resolved)
-    actor = policy.actor(resolved)
-    actor = functools.partial(act_in_blocks, actor, LOCKSTEP_ENVS) if policy.in_blocks else actor
+    actor = lockstep_actor(policy, resolved)
     played = len(options) if options is not None else episodes
     classes = collections.defaultdict(list)
     env = make_env(env_id, config)

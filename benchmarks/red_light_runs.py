@@ -16,16 +16,15 @@ from __future__ import annotations
 
 import argparse
 import collections
-import functools
 
 import numpy as np
 import torch
 
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import make_env
-from hcdqn.experiment.benchmark import LOCKSTEP_ENVS, Pair, pair_config
+from hcdqn.experiment.benchmark import Pair, lockstep_actor, pair_config
 from hcdqn.experiment.configs import crossing_env, resolved_env_config
-from hcdqn.experiment.evaluation import RECIPE_SEED_BASE, act_in_blocks
+from hcdqn.experiment.evaluation import RECIPE_SEED_BASE
 from hcdqn.experiment.policies import BenchmarkPolicy, load_policy
 from hcdqn.registration import BACKENDS
 from hcdqn.traffic_signal import ran_red_light, stop_line
@@ -49,8 +48,7 @@ def red_light_runs(policy: BenchmarkPolicy, text: str, env_id: str, scene: str, 
     """The classes of `policy`'s (POLICY `text`) red-light runs in `episodes` episodes, and its speeds when each step began."""
     config = pair_config(policy, Pair(text, None, None, env_id, scene, episodes, seed_base, 45.0))
     resolved = resolved_env_config(env_id, config)
-    actor = policy.actor(resolved)
-    actor = functools.partial(act_in_blocks, actor, LOCKSTEP_ENVS) if policy.in_blocks else actor
+    actor = lockstep_actor(policy, resolved)
     red_s = sum(resolved["signal"][key] for key in ("all_red_s", "walk_s", "clearance_s"))  # the cars' red
     env = make_env(env_id, config)
     classes, speeds = collections.Counter(), []

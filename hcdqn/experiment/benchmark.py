@@ -129,6 +129,13 @@ def pair_scene(pair: Pair, config: dict) -> tuple[dict, list[dict] | None]:
     return {"name": pair.scene, "keys": keys, "scene_id": content_key({"env_id": pair.env_id, "keys": keys})}, options
 
 
+def lockstep_actor(policy: BenchmarkPolicy, resolved: dict):
+    """`policy`'s actor in env config `resolved`, a network's fed fixed blocks of ``LOCKSTEP_ENVS``
+    rows (``act_in_blocks``): an episode's actions whatever is played beside it."""
+    actor = policy.actor(resolved)
+    return functools.partial(act_in_blocks, actor, LOCKSTEP_ENVS) if policy.in_blocks else actor
+
+
 def play_pair(pair: Pair) -> list[dict]:
     """The metrics of `pair`'s episodes (a worker's job: the policy is loaded here)."""
     torch.set_num_threads(1)
@@ -136,8 +143,7 @@ def play_pair(pair: Pair) -> list[dict]:
     if pair.identity and content_key(policy.identity) != pair.identity:
         raise ConfigError(f"POLICY {pair.policy}: changed on disk during the benchmark; allowed: a policy left as it is until the run ends")
     config = pair_config(policy, pair)
-    actor = policy.actor(resolved_env_config(pair.env_id, config))
-    actor = functools.partial(act_in_blocks, actor, LOCKSTEP_ENVS) if policy.in_blocks else actor
+    actor = lockstep_actor(policy, resolved_env_config(pair.env_id, config))
     n_envs = 1 if BACKENDS[pair.env_id] == "sumo" else min(LOCKSTEP_ENVS, pair.episodes)  # one libsumo simulation per process
     envs = [make_env(pair.env_id, config) for _ in range(n_envs)]
     try:

@@ -13,11 +13,15 @@ every ``--check-every`` steps, greedy validation episodes (timed) ranked by the 
 ``validation_score`` (``ExperimentSpec.score``) keep the best network so far, as the experiments'
 ``validation_selection`` does (paired: the network and the best one so far on the same fresh
 episodes, ``hcdqn.agents.dqn.keep_if_best``; ``--validation-selection fixed``: seeds
-2,000,000 + i every time, against the best score so far). The best network is then checked against
+2,000,000 + i every time, against the best score so far). Both libraries' networks act there, and
+in the bar's episodes, through the same code: a frozen TorchScript copy of the Q-network
+(``hcdqn.agents.inference.GreedyQ``; SB3's ``policy.q_net``, whose greedy action is what
+``predict(deterministic=True)`` gives). The best network is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
-stopped as soon as the bar can no longer be met; played as the validation is, on highway-env
+stopped as soon as the bar can no longer be met; played as the validation is: on highway-env
 16 envs in lockstep, so a network acts on batches of up to 16 rows, whose last bits can differ
-from one row's).
+from one row's; on SUMO shared out over a process per core, each with its own env,
+``hcdqn.experiment.parallel_play``).
 hcdqn trains for at most ``--budget`` steps; SB3 until it reaches the bar or has used 5x hcdqn's
 time (``--limit``; 5x its whole run where hcdqn never reached the bar), and then its best figure
 is printed.
@@ -29,9 +33,9 @@ The summary gives the median and the worst ratio of SB3's time to hcdqn's over t
 from __future__ import annotations
 
 import argparse
-import copy
+import functools
+import os
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -40,17 +44,17 @@ from _extras import require
 
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, train
+from hcdqn.agents.inference import GreedyQ
 from hcdqn.agents.pedestrian_encoders import PedestrianSetEncoder
 from hcdqn.agents.pqn import PQNConfig
 from hcdqn.agents.pqn import train as train_pqn
 from hcdqn.cli import key_values
 from hcdqn.errors import ConfigError
 from hcdqn.experiment import EVAL_SEED_BASE, ExperimentSpec, env_config, make_env, play_episodes
-from hcdqn.experiment.configs import resolved_env_config
 from hcdqn.experiment.evaluation import EPISODE_SEED_BASES, validation_seed_base
 from hcdqn.experiment.kinds import VALIDATION_ENVS
+from hcdqn.experiment.parallel_play import ParallelPlayer
 from hcdqn.experiment.spec import VALIDATION_SELECTIONS
-from hcdqn.interface import observation_space
 from hcdqn.registration import BACKENDS
 from hcdqn.results import ensure_writable
 
@@ -83,23 +87,23 @@ class Run:
         self.checks: list[tuple] = []  # (step, seconds, collision rate, success, episodes)
         self.reached: tuple[int, float] | None = None
         self.sumo = BACKENDS[env_id] == "sumo"
-        # validation as the experiments run it: 16 envs in lockstep; on SUMO one, made afresh each
-        # time, as the bar check makes its own (one libsumo simulation per process)
+        # validation as the experiments run it: 16 envs in lockstep; on SUMO (one libsumo simulation per
+        # process) one env in each of a process per core, each playing its share of the episodes
         self.validation_envs = [] if self.sumo else [make_env(env_id, config) for _ in range(VALIDATION_ENVS)]
+        self.players = ParallelPlayer(functools.partial(make_env, env_id, config), os.cpu_count() or 1) if self.sumo else None
 
     def close(self) -> None:
         for env in self.validation_envs:
             env.close()
+        if self.players is not None:
+            self.players.close()
 
-    def play(self, policy, episodes: int, seed_base: int) -> list[dict]:
+    def play(self, policy: GreedyQ, episodes: int, seed_base: int) -> list[dict]:
         """`policy`'s greedy episodes seed_base + i: on highway-env in lockstep on the validation
-        envs, on SUMO on one env made for the call."""
-        envs = [make_env(self.env_id, self.config)] if self.sumo else self.validation_envs
-        try:
-            return play_episodes(lambda _, obs: policy.act(obs), envs, episodes, seed_base)
-        finally:
-            if self.sumo:
-                envs[0].close()
+        envs, on SUMO shared out over the players' processes."""
+        if self.sumo:
+            return self.players.play(policy.net, episodes, seed_base)
+        return play_episodes(lambda _, obs: policy.act(obs), self.validation_envs, episodes, seed_base)
 
     def validate(self, policy, episode_set: int) -> tuple[tuple, str]:
         """`policy`'s validation score on episode set `episode_set`, and its figures as text."""
@@ -108,16 +112,19 @@ class Run:
                 f"success return {np.mean([m['return'] for m in episodes]):6.2f}")  # fmt: skip
         return SPEC.score(episodes, [m["return"] for m in episodes]), text
 
-    def validate_and_check(self, step: int, policy, snapshot) -> None:
+    def validate_and_check(self, step: int, snapshot) -> None:
+        """Validate the network now (`snapshot()`: a ``GreedyQ`` of it), keep it if it is the best so
+        far, and check the best one against the bar."""
         paired = SPEC.validation_selection == "paired"
         episode_set = self.validations if paired else 0
         self.validations += 1
-        score, validation = self.validate(policy, episode_set)
+        candidate = snapshot()
+        score, validation = self.validate(candidate, episode_set)
         if paired and self.best_policy is not None:
             self.best_score, best = self.validate(self.best_policy, episode_set)
             validation += f"; best so far {best}"
         if self.best_score is None or score > self.best_score:
-            self.best_score, self.best_policy = score, snapshot()
+            self.best_score, self.best_policy = score, candidate
         validation = f"validation {validation}"
         seconds = self.clock.elapsed()
         checked = time.perf_counter()
@@ -157,9 +164,10 @@ def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: in
     config_class, trainer = (PQNConfig, train_pqn) if agent == "pqn" else (DQNConfig, train)
     cfg = config_class.from_dict({**overrides, "total_steps": budget, "seed": seed})
     envs = make_vector_env([lambda: make_env(env_id, config)] * cfg.num_envs, asynchronous=BACKENDS[env_id] == "sumo")
+    obs_dim = envs.single_observation_space.shape[0]
 
     def validate(agent: DQNAgent, episode_set: int) -> tuple:  # the run selects; the trainer's own best is unused
-        run.validate_and_check(agent.step, agent, lambda: GreedyQ(copy.deepcopy(agent.q)))
+        run.validate_and_check(agent.step, lambda: GreedyQ(agent.q, obs_dim))
         return run.best_score
 
     try:
@@ -172,39 +180,9 @@ def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: in
     return run
 
 
-class GreedyQ:
-    """A copy of a Q-network, acting greedily."""
-
-    def __init__(self, net: torch.nn.Module) -> None:
-        self.net = net
-
-    @torch.inference_mode()
-    def act(self, obs: np.ndarray) -> np.ndarray | int:
-        """Actions for a batch of observations, or one action for one."""
-        actions = self.net(torch.as_tensor(obs).reshape(-1, obs.shape[-1])).argmax(dim=1).numpy()
-        return actions if obs.ndim > 1 else int(actions[0])
-
-
 def save_network(run: Run, path: Path) -> None:
-    """`run`'s best network as TorchScript (traced: it takes a batch of any size)."""
-    net = run.best_policy.net
-    example = torch.zeros(VALIDATION_ENVS, observation_space(resolved_env_config(run.env_id, run.config)).shape[0])
-    with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.export; attention's shape checks warn when traced
-        warnings.simplefilter("ignore", DeprecationWarning)
-        warnings.simplefilter("ignore", torch.jit.TracerWarning)
-        torch.jit.save(torch.jit.trace(net, example), str(path))
-
-
-class SB3Policy:
-    """An SB3 model or policy, acting greedily (``predict`` with ``deterministic=True``)."""
-
-    def __init__(self, model) -> None:
-        self.model = model
-
-    def act(self, obs: np.ndarray) -> np.ndarray | int:
-        """Actions for a batch of observations, or one action for one."""
-        actions = self.model.predict(obs, deterministic=True)[0]
-        return actions if obs.ndim > 1 else int(actions)
+    """`run`'s best network as TorchScript (frozen and traced: it takes a batch of any size)."""
+    torch.jit.save(run.best_policy.net, str(path))
 
 
 def sb3_policy_kwargs(cfg: DQNConfig) -> dict:
@@ -243,6 +221,7 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
     vec = SubprocVecEnv if BACKENDS[env_id] == "sumo" else DummyVecEnv
     env = make_vec_env(lambda: make_env(env_id, config), n_envs=cfg.num_envs, seed=seed, vec_env_cls=vec,
                        vec_env_kwargs={"start_method": "spawn"} if vec is SubprocVecEnv else None)  # fmt: skip
+    obs_dim = env.observation_space.shape[0]
     model = DQN(
         "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
         batch_size=cfg.batch_size, tau=1.0, gamma=cfg.gamma, n_steps=cfg.n_steps, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
@@ -256,7 +235,7 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
         def _on_step(self) -> bool:
             if self.num_timesteps % check_every:
                 return True
-            run.validate_and_check(self.num_timesteps, SB3Policy(model), lambda: SB3Policy(copy.deepcopy(model.policy)))
+            run.validate_and_check(self.num_timesteps, lambda: GreedyQ(model.policy.q_net, obs_dim))
             return run.clock.elapsed() < time_limit
 
     try:

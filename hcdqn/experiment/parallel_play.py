@@ -1,0 +1,66 @@
+"""Greedy episodes of a frozen Q-network, shared out over spawned processes that each keep an env.
+
+libsumo runs one simulation per process, so SUMO's validation and evaluation episodes would
+otherwise run one after another on one core. Each worker here builds its env once and plays a
+contiguous share of the episodes in its own process, one row at a time, so every episode is the
+one ``play_episodes`` gives on one env in this process (``tests/test_parallel_play.py``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import io
+import multiprocessing
+import warnings
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from hcdqn.experiment.evaluation import play_episodes
+
+_env: gym.Env | None = None  # a worker's env, built once
+
+
+def _build_env(env_fn: Callable[[], gym.Env]) -> None:
+    global _env
+    torch.set_num_threads(1)
+    _env = env_fn()
+
+
+def _play(network: bytes, episodes: int, seed_base: int) -> list[dict]:
+    with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.export
+        warnings.simplefilter("ignore", DeprecationWarning)
+        net = torch.jit.load(io.BytesIO(network))
+
+    @torch.inference_mode()
+    def act(_, obs: np.ndarray) -> np.ndarray:
+        return net(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
+
+    return play_episodes(act, [_env], episodes, seed_base)
+
+
+class ParallelPlayer:
+    """`workers` processes, each with its own env ``env_fn()``, playing a network's greedy episodes."""
+
+    def __init__(self, env_fn: Callable[[], gym.Env], workers: int = 2) -> None:
+        self.workers = workers
+        self.pool = concurrent.futures.ProcessPoolExecutor(
+            workers, mp_context=multiprocessing.get_context("spawn"), initializer=_build_env, initargs=(env_fn,)
+        )
+
+    def play(self, net: torch.jit.ScriptModule, episodes: int, seed_base: int) -> list[dict]:
+        """The metrics of episodes seed_base + i, i < `episodes`, in order, `net` (a TorchScript
+        Q-network, ``hcdqn.agents.inference.frozen_copy``) acting greedily."""
+        buffer = io.BytesIO()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.jit.save(net, buffer)
+        shares = [episodes // self.workers + (i < episodes % self.workers) for i in range(self.workers)]
+        starts = np.cumsum([0, *shares[:-1]])
+        futures = [self.pool.submit(_play, buffer.getvalue(), n, seed_base + int(s)) for s, n in zip(starts, shares) if n]
+        return [m for future in futures for m in future.result()]
+
+    def close(self) -> None:
+        self.pool.shutdown(cancel_futures=True)

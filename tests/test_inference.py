@@ -71,3 +71,18 @@ def test_parallel_player_plays_the_episodes_of_one_env_here(env_id):
     assert len({repr(sorted(m.items())) for m in here}) == 5  # five different episodes, so their order is checked
     pd.testing.assert_frame_equal(pd.DataFrame(shared), pd.DataFrame(here))
     pd.testing.assert_frame_equal(pd.DataFrame(again), pd.DataFrame(here))
+
+
+@pytest.mark.parametrize("name", ["dqn", "pqn", "dqn-svo"])
+def test_an_agent_kind_validates_and_evaluates_with_its_agents_greedy_actions(name):
+    from hcdqn.experiment.kinds import agent_kind
+
+    kind = agent_kind(name)
+    env = make_env("crosswalk-v0", env_config("crosswalk-v0", {}, 45.0))
+    agent = kind.agent_class(env.observation_space, env.action_space, kind.config_class())
+    env.close()
+    obs = observations("crosswalk-v0", 64)
+    actor = kind.policy_in(agent, {})
+    assert (actor is agent) == (name == "dqn-svo")  # dqn-svo's network takes the angle as well
+    if name != "dqn-svo":  # a frozen copy of its network, acting as the agent does
+        np.testing.assert_array_equal(kind.act(actor, obs, np.full(len(obs), 45.0)), agent.act(obs))

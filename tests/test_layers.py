@@ -32,6 +32,7 @@ def test_a_backend_imports_the_core_only(backend, other):
 
 
 def test_agents_import_no_backend():
-    agents = ["hcdqn.agents.dqn", "hcdqn.agents.dqn_svo", "hcdqn.agents.pqn", "hcdqn.agents.qlearning", "hcdqn.agents.rules", "hcdqn.agents.training"]
+    agents = ["hcdqn.agents.dqn", "hcdqn.agents.dqn_svo", "hcdqn.agents.pqn", "hcdqn.agents.qlearning", "hcdqn.agents.rules", "hcdqn.agents.training",
+              "hcdqn.agents.inference"]
     loaded = loaded_after(agents)
     assert not [m for m in loaded if m.startswith(("hcdqn.backends", "hcdqn.experiment")) or m.split(".")[0] in ("highway_env", "libsumo", "traci")]

@@ -18,21 +18,24 @@ def frozen_copy(net: torch.nn.Module, obs_dim: int) -> torch.jit.ScriptModule:
     """A frozen, traced copy of `net` (taking a batch of observations of `obs_dim` entries, any
     number of rows); `net` itself is left as it is, training mode included."""
     module = copy.deepcopy(net).eval()
+    example = torch.zeros(2, obs_dim, device=next(module.parameters()).device)
     with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.export; attention's shape checks warn when traced
         warnings.simplefilter("ignore", DeprecationWarning)
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         with torch.no_grad():
-            return torch.jit.freeze(torch.jit.trace(module, torch.zeros(2, obs_dim)))
+            return torch.jit.freeze(torch.jit.trace(module, example))
 
 
 class GreedyQ:
     """A frozen copy of a Q-network (``frozen_copy``), acting greedily."""
 
     def __init__(self, net: torch.nn.Module, obs_dim: int) -> None:
-        self.net = frozen_copy(net, obs_dim)
+        self.net, self.obs_dim = frozen_copy(net, obs_dim), obs_dim
+        self.device = next(net.parameters()).device
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray | int:
         """Actions for a batch of observations, or one action for one."""
-        actions = self.net(torch.as_tensor(obs, dtype=torch.float32).reshape(-1, obs.shape[-1])).argmax(dim=1).numpy()
-        return actions if obs.ndim > 1 else int(actions[0])
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim), device=self.device)
+        actions = self.net(x).argmax(dim=1).cpu().numpy()
+        return actions if np.ndim(obs) > 1 else int(actions[0])

@@ -18,6 +18,7 @@ import numpy as np
 
 from hcdqn.agents.dqn import DQNAgent, DQNConfig, make_vector_env, resolve_device, train
 from hcdqn.agents.dqn_svo import SvoDQNAgent, SvoDQNConfig
+from hcdqn.agents.inference import GreedyQ
 from hcdqn.agents.pqn import PQNAgent, PQNConfig
 from hcdqn.agents.pqn import train as train_pqn
 from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearning
@@ -224,6 +225,14 @@ class DQNKind(AgentKind):
             validation.append(spec.validation_selection)
         return {self.record: asdict(self.config(spec, cell)), "validation": validation}
 
+    def greedy(self, agent: DQNAgent):
+        """`agent`'s greedy actor in validation and evaluation: a frozen copy of its Q-network
+        (``hcdqn.agents.inference``), the same actions in less time."""
+        return GreedyQ(agent.q, agent.obs_dim)
+
+    def policy_in(self, policy: DQNAgent, resolved: dict):
+        return self.greedy(policy)
+
     def check(self, spec, cell) -> None:
         super().check(spec, cell)
         num_envs, envs = self.config(spec, cell).num_envs, len(cell.train_envs)
@@ -295,10 +304,10 @@ class DQNKind(AgentKind):
         list of envs each, played in lockstep); the episodes take the cell's angles in turn."""
         angles = np.array([cell.angles[i % len(cell.angles)] for i in range(spec.validation_episodes)])
         seed_base = validation_seed_base(episode_set, len(angles))
-        episodes, first = [], 0
+        episodes, first, actor = [], 0, self.greedy(agent)
         for env_envs, count in zip(envs, split(len(angles), len(envs))):
             played = angles[first:first + count]
-            episodes += play_episodes(lambda playing, obs: self.act(agent, obs, played[playing]), env_envs, count, seed_base + first)
+            episodes += play_episodes(lambda playing, obs: self.act(actor, obs, played[playing]), env_envs, count, seed_base + first)
             first += count
         return spec.score(episodes, [svo_mix(m["return_ego"], m["return_ped"], a) for m, a in zip(episodes, angles)])
 
@@ -332,6 +341,9 @@ class SvoDQNKind(DQNKind):
 
     def at_angle(self, policy: SvoDQNAgent, angle_deg: float) -> SvoDQNAgent:
         return policy.at_angle(angle_deg)
+
+    def greedy(self, agent: SvoDQNAgent) -> SvoDQNAgent:
+        return agent  # its network takes the angle too
 
 
 class PQNKind(DQNKind):

@@ -57,6 +57,7 @@ from hcdqn.experiment.parallel_play import ParallelPlayer
 from hcdqn.experiment.spec import VALIDATION_SELECTIONS
 from hcdqn.registration import BACKENDS
 from hcdqn.results import ensure_writable
+from hcdqn.subprocess_env import worker_start_method
 
 SPEC = ExperimentSpec()  # validation_episodes, validation_score and its success floor
 BAR_SEED_BASE = EVAL_SEED_BASE  # the bar's episodes; --episode-seeds validation: recipe searches' own
@@ -90,7 +91,8 @@ class Run:
         # validation as the experiments run it: 16 envs in lockstep; on SUMO (one libsumo simulation per
         # process) one env in each of a process per core, each playing its share of the episodes
         self.validation_envs = [] if self.sumo else [make_env(env_id, config) for _ in range(VALIDATION_ENVS)]
-        self.players = ParallelPlayer(functools.partial(make_env, env_id, config), os.cpu_count() or 1) if self.sumo else None
+        cores = len(os.sched_getaffinity(0))
+        self.players = ParallelPlayer(functools.partial(make_env, env_id, config), cores) if self.sumo else None
 
     def close(self) -> None:
         for env in self.validation_envs:
@@ -219,8 +221,9 @@ def sb3_run(env_id: str, config: dict, seed: int, budget: int, check_every: int,
     cfg = DQNConfig(total_steps=budget)  # hcdqn's DQN recipe, its epsilon schedule over the same steps
     steps = 5 * budget  # a step cap it does not reach within its time limit on these envs
     vec = SubprocVecEnv if BACKENDS[env_id] == "sumo" else DummyVecEnv
-    env = make_vec_env(lambda: make_env(env_id, config), n_envs=cfg.num_envs, seed=seed, vec_env_cls=vec,
-                       vec_env_kwargs={"start_method": "spawn"} if vec is SubprocVecEnv else None)  # fmt: skip
+    make = functools.partial(make_env, env_id, config)
+    start = {"start_method": worker_start_method(make)} if vec is SubprocVecEnv else None  # hcdqn's workers' start method
+    env = make_vec_env(make, n_envs=cfg.num_envs, seed=seed, vec_env_cls=vec, vec_env_kwargs=start)
     obs_dim = env.observation_space.shape[0]
     model = DQN(
         "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,

@@ -1,4 +1,5 @@
-"""One env in its own spawned process, behind the ``gymnasium.Env`` API.
+"""Envs in their own processes: the processes' start method, and one env behind the
+``gymnasium.Env`` API.
 
 libsumo runs one simulation per process. A SUMO cell steps its training env in the worker
 itself (several times faster than through a pipe) and keeps the rarely used validation env in
@@ -7,10 +8,29 @@ a subprocess, through gymnasium's ``AsyncVectorEnv`` with one env and no autores
 
 from __future__ import annotations
 
+import functools
+import multiprocessing
 from typing import Callable
 
 import gymnasium as gym
 import numpy as np
+
+
+def worker_start_method(*fns: Callable) -> str:
+    """The start method for processes that run `fns`: a fork server that has imported their
+    modules and ``__main__`` once (where the platform has one), so that each process forks from it
+    in milliseconds instead of importing them afresh, as a spawned one does (seconds each: torch,
+    pandas, highway-env). The server starts no simulation, so each process still starts its own."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    modules = {"__main__"}
+    for fn in fns:
+        while isinstance(fn, functools.partial):
+            fn = fn.func
+        modules.add(getattr(fn, "__module__", None) or "__main__")
+    # read when the server starts (once per process): a module named later is imported by each process instead
+    multiprocessing.set_forkserver_preload(sorted(modules))
+    return "forkserver"
 
 
 def info_of(infos: dict, i: int) -> dict:
@@ -29,7 +49,7 @@ class SubprocessEnv(gym.Env):
 
     def __init__(self, env_fn: Callable[[], gym.Env]) -> None:
         mode = gym.vector.AutoresetMode.DISABLED
-        self.vector = gym.vector.AsyncVectorEnv([env_fn], context="spawn", autoreset_mode=mode)
+        self.vector = gym.vector.AsyncVectorEnv([env_fn], context=worker_start_method(env_fn), autoreset_mode=mode)
         self.observation_space = self.vector.single_observation_space
         self.action_space = self.vector.single_action_space
 

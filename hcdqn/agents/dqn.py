@@ -45,7 +45,7 @@ from hcdqn.agents.training import EpisodeLog, OnEpisode, Validate, linear_epsilo
 from hcdqn.errors import ConfigError
 from hcdqn.interface import layout_text
 from hcdqn.scenario import Settings, schema_of, setting
-from hcdqn.subprocess_env import info_of
+from hcdqn.subprocess_env import info_of, worker_start_method
 
 CHECKPOINT_FORMAT = "hcdqn-dqn-4"  # 4: no global RNG states, no removed options; 3: torch state_dicts
 CHECKPOINT_KEYS = ("obs_shape", "n_actions", "config", "q", "target", "optimizer", "step", "updates", "episodes", "rng", "buffer")
@@ -534,5 +534,5 @@ def make_vector_env(env_fns: list[Callable[[], gym.Env]], asynchronous: bool = F
     """A vector env with SAME_STEP autoreset; use ``asynchronous=True`` (subprocesses) for libsumo."""
     kwargs = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
     if asynchronous:
-        return gym.vector.AsyncVectorEnv(env_fns, context="spawn", **kwargs)
+        return gym.vector.AsyncVectorEnv(env_fns, context=worker_start_method(*env_fns), **kwargs)
     return gym.vector.SyncVectorEnv(env_fns, **kwargs)

@@ -1,4 +1,4 @@
-"""Greedy episodes of a frozen Q-network, shared out over spawned processes that each keep an env.
+"""Greedy episodes of a frozen Q-network, shared out over processes that each keep an env.
 
 libsumo runs one simulation per process, so SUMO's validation and evaluation episodes would
 otherwise run one after another on one core. Each worker here builds its env once and plays a
@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from hcdqn.experiment.evaluation import play_episodes
+from hcdqn.subprocess_env import worker_start_method
 
 _env: gym.Env | None = None  # a worker's env, built once
 
@@ -47,7 +48,7 @@ class ParallelPlayer:
     def __init__(self, env_fn: Callable[[], gym.Env], workers: int = 2) -> None:
         self.workers = workers
         self.pool = concurrent.futures.ProcessPoolExecutor(
-            workers, mp_context=multiprocessing.get_context("spawn"), initializer=_build_env, initargs=(env_fn,)
+            workers, mp_context=multiprocessing.get_context(worker_start_method(env_fn)), initializer=_build_env, initargs=(env_fn,)
         )
 
     def play(self, net: torch.jit.ScriptModule, episodes: int, seed_base: int) -> list[dict]:

@@ -14,7 +14,7 @@ every ``--check-every`` steps, greedy validation episodes (timed) ranked by the 
 ``validation_selection`` does (paired: the network and the best one so far on the same fresh
 episodes, ``hcdqn.agents.dqn.keep_if_best``; ``--validation-selection fixed``: seeds
 2,000,000 + i every time, against the best score so far). Both libraries' networks act there, and
-in the bar's episodes, through the same code: a frozen TorchScript copy of the Q-network
+in the bar's episodes, through the same code: a traced TorchScript copy of the Q-network
 (``hcdqn.agents.inference.GreedyQ``; SB3's ``policy.q_net``, whose greedy action is what
 ``predict(deterministic=True)`` gives). The best network is then checked against
 the bar on the 500 evaluation episodes (seeds 1,000,000 + i, not timed; in chunks of 100,
@@ -91,7 +91,7 @@ class Run:
         # validation as the experiments run it: 16 envs in lockstep; on SUMO (one libsumo simulation per
         # process) one env in each of a process per core, each playing its share of the episodes
         self.validation_envs = [] if self.sumo else [make_env(env_id, config) for _ in range(VALIDATION_ENVS)]
-        cores = len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
         self.players = ParallelPlayer(functools.partial(make_env, env_id, config), cores) if self.sumo else None
 
     def close(self) -> None:
@@ -183,7 +183,7 @@ def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: in
 
 
 def save_network(run: Run, path: Path) -> None:
-    """`run`'s best network as TorchScript (frozen and traced: it takes a batch of any size)."""
+    """`run`'s best network as TorchScript (traced: it takes a batch of any size)."""
     torch.jit.save(run.best_policy.net, str(path))
 
 

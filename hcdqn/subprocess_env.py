@@ -18,9 +18,11 @@ import numpy as np
 
 def worker_start_method(*fns: Callable) -> str:
     """The start method for processes that run `fns`: a fork server that has imported their
-    modules and ``__main__`` once (where the platform has one), so that each process forks from it
-    in milliseconds instead of importing them afresh, as a spawned one does (seconds each: torch,
-    pandas, highway-env). The server starts no simulation, so each process still starts its own."""
+    modules and ``__main__`` once (where the platform has one; else "spawn"), so that each process
+    forks from it in milliseconds instead of importing them afresh, as a spawned one does (seconds
+    each: torch, pandas, highway-env). The server starts no simulation, so each process still
+    starts its own. It starts at the first such process, once per process: later processes get
+    the environment variables and preloaded modules of that moment."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return "spawn"
     modules = {"__main__"}
@@ -49,7 +51,7 @@ class SubprocessEnv(gym.Env):
 
     def __init__(self, env_fn: Callable[[], gym.Env]) -> None:
         mode = gym.vector.AutoresetMode.DISABLED
-        self.vector = gym.vector.AsyncVectorEnv([env_fn], context=worker_start_method(env_fn), autoreset_mode=mode)
+        self.vector = gym.vector.AsyncVectorEnv([env_fn], context="spawn", autoreset_mode=mode)
         self.observation_space = self.vector.single_observation_space
         self.action_space = self.vector.single_action_space
 

@@ -1,4 +1,4 @@
-"""A frozen copy of a Q-network acts as the network does, and greedy episodes shared out over
+"""A traced copy of a Q-network acts as the network does, and greedy episodes shared out over
 processes are the episodes one env in this process gives."""
 
 import functools
@@ -10,15 +10,15 @@ import torch
 
 import hcdqn  # noqa: F401
 from hcdqn.agents.dqn import DQNConfig, make_q_network
-from hcdqn.agents.inference import GreedyQ, frozen_copy
+from hcdqn.agents.inference import GreedyQ, traced_copy
 from hcdqn.agents.pedestrian_encoders import ENCODERS
 from hcdqn.experiment import env_config, make_env, play_episodes
 from hcdqn.experiment.parallel_play import ParallelPlayer
 
 
-def observations(env_id: str, n: int) -> np.ndarray:
+def observations(env_id: str, n: int, config: dict | None = None) -> np.ndarray:
     """`n` observations of real episodes (random actions), pedestrians in view and not."""
-    env, rows = make_env(env_id, env_config(env_id, {}, 45.0)), []
+    env, rows = make_env(env_id, env_config(env_id, config or {}, 45.0)), []
     obs, _ = env.reset(seed=3)
     while len(rows) < n:
         rows.append(obs)
@@ -29,19 +29,25 @@ def observations(env_id: str, n: int) -> np.ndarray:
     return np.stack(rows)
 
 
+@pytest.mark.parametrize("pedestrians", [1, None])  # K = 1, and the default
 @pytest.mark.parametrize("encoder", ENCODERS)
-def test_frozen_copy_gives_the_networks_q_values_bit_for_bit(encoder):
+@pytest.mark.parametrize("dueling", [False, True])
+def test_traced_copy_gives_the_networks_q_values_bit_for_bit(encoder, dueling, pedestrians):
     torch.manual_seed(0)
-    obs = torch.as_tensor(observations("crosswalk-v0", 200))
-    net = make_q_network(obs.shape[1], 6, DQNConfig(encoder=encoder))
+    config = {"observation": {"pedestrians": pedestrians}} if pedestrians else {}
+    obs = torch.as_tensor(observations("crosswalk-v0", 200, config))
+    assert obs[:, 9].any() and not obs[:, 9].all()  # rows with the nearest pedestrian in view and without
+    net = make_q_network(obs.shape[1], 6, DQNConfig(encoder=encoder, dueling=dueling))
     net.train()
-    frozen = frozen_copy(net, obs.shape[1])
+    traced = traced_copy(net, obs.shape[1])
     assert net.training  # the original is left as it was
     with torch.no_grad():
-        for rows in (obs[:1], obs[:16], obs):
-            assert torch.equal(frozen(rows), net(rows)), f"{encoder}: {len(rows)} rows"
+        for n in [*range(1, 17), 100, 200]:  # every batch lockstep play gives, and larger ones
+            for start in (0, 50):
+                rows = obs[start:start + n]
+                assert torch.equal(traced(rows), net(rows)), f"{encoder}, dueling {dueling}: {len(rows)} rows"
         next(net.parameters()).add_(1.0)
-        assert not torch.equal(frozen(obs), net(obs))  # a copy: later updates do not reach it
+        assert not torch.equal(traced(obs), net(obs))  # a copy: later updates do not reach it
 
 
 def test_greedy_q_acts_on_one_observation_or_a_batch():
@@ -84,5 +90,5 @@ def test_an_agent_kind_validates_and_evaluates_with_its_agents_greedy_actions(na
     obs = observations("crosswalk-v0", 64)
     actor = kind.policy_in(agent, {})
     assert (actor is agent) == (name == "dqn-svo")  # dqn-svo's network takes the angle as well
-    if name != "dqn-svo":  # a frozen copy of its network, acting as the agent does
+    if name != "dqn-svo":  # a traced copy of its network, acting as the agent does
         np.testing.assert_array_equal(kind.act(actor, obs, np.full(len(obs), 45.0)), agent.act(obs))

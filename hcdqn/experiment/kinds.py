@@ -226,7 +226,7 @@ class DQNKind(AgentKind):
         return {self.record: asdict(self.config(spec, cell)), "validation": validation}
 
     def greedy(self, agent: DQNAgent):
-        """`agent`'s greedy actor in validation and evaluation: a frozen copy of its Q-network
+        """`agent`'s greedy actor in validation and evaluation: a traced copy of its Q-network
         (``hcdqn.agents.inference``), the same actions in less time."""
         return GreedyQ(agent.q, agent.obs_dim)
 

@@ -1,9 +1,9 @@
-"""Greedy episodes of a frozen Q-network, shared out over processes that each keep an env.
+"""Greedy episodes of a traced Q-network, shared out over processes that each keep an env.
 
 libsumo runs one simulation per process, so SUMO's validation and evaluation episodes would
 otherwise run one after another on one core. Each worker here builds its env once and plays a
 contiguous share of the episodes in its own process, one row at a time, so every episode is the
-one ``play_episodes`` gives on one env in this process (``tests/test_parallel_play.py``).
+one ``play_episodes`` gives on one env in this process (``tests/test_inference.py``).
 """
 
 from __future__ import annotations
@@ -21,19 +21,17 @@ import torch
 from hcdqn.experiment.evaluation import play_episodes
 from hcdqn.subprocess_env import worker_start_method
 
-_env: gym.Env | None = None  # a worker's env, built once
+_env: gym.Env | None = None  # a worker's env, built at its first share
 
 
-def _build_env(env_fn: Callable[[], gym.Env]) -> None:
+def _play(env_fn: Callable[[], gym.Env], network: bytes, episodes: int, seed_base: int) -> list[dict]:
     global _env
     torch.set_num_threads(1)
-    _env = env_fn()
-
-
-def _play(network: bytes, episodes: int, seed_base: int) -> list[dict]:
+    if _env is None:  # here rather than in an initializer, whose error the pool would not pass on
+        _env = env_fn()
     with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.export
         warnings.simplefilter("ignore", DeprecationWarning)
-        net = torch.jit.load(io.BytesIO(network))
+        net = torch.jit.load(io.BytesIO(network), map_location="cpu")
 
     @torch.inference_mode()
     def act(_, obs: np.ndarray) -> np.ndarray:
@@ -46,21 +44,19 @@ class ParallelPlayer:
     """`workers` processes, each with its own env ``env_fn()``, playing a network's greedy episodes."""
 
     def __init__(self, env_fn: Callable[[], gym.Env], workers: int = 2) -> None:
-        self.workers = workers
-        self.pool = concurrent.futures.ProcessPoolExecutor(
-            workers, mp_context=multiprocessing.get_context(worker_start_method(env_fn)), initializer=_build_env, initargs=(env_fn,)
-        )
+        self.workers, self.env_fn = workers, env_fn
+        self.pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(worker_start_method(env_fn)))
 
     def play(self, net: torch.jit.ScriptModule, episodes: int, seed_base: int) -> list[dict]:
         """The metrics of episodes seed_base + i, i < `episodes`, in order, `net` (a TorchScript
-        Q-network, ``hcdqn.agents.inference.frozen_copy``) acting greedily."""
+        Q-network, ``hcdqn.agents.inference.traced_copy``) acting greedily."""
         buffer = io.BytesIO()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             torch.jit.save(net, buffer)
         shares = [episodes // self.workers + (i < episodes % self.workers) for i in range(self.workers)]
         starts = np.cumsum([0, *shares[:-1]])
-        futures = [self.pool.submit(_play, buffer.getvalue(), n, seed_base + int(s)) for s, n in zip(starts, shares) if n]
+        futures = [self.pool.submit(_play, self.env_fn, buffer.getvalue(), n, seed_base + int(s)) for s, n in zip(starts, shares) if n]
         return [m for future in futures for m in future.result()]
 
     def close(self) -> None:

@@ -92,3 +92,17 @@ def test_an_agent_kind_validates_and_evaluates_with_its_agents_greedy_actions(na
     assert (actor is agent) == (name == "dqn-svo")  # dqn-svo's network takes the angle as well
     if name != "dqn-svo":  # a traced copy of its network, acting as the agent does
         np.testing.assert_array_equal(kind.act(actor, obs, np.full(len(obs), 45.0)), agent.act(obs))
+
+
+def test_a_parallel_player_whose_env_cannot_be_built_raises_its_error():
+    from hcdqn.errors import ConfigError
+
+    env = make_env("crosswalk-v0", env_config("crosswalk-v0", {}, 45.0))
+    greedy = GreedyQ(make_q_network(env.observation_space.shape[0], env.action_space.n, DQNConfig()), env.observation_space.shape[0])
+    env.close()
+    player = ParallelPlayer(functools.partial(make_env, "crosswalk-v0", {"road": {"length_m": -5.0}}), workers=1)
+    try:
+        with pytest.raises(ConfigError, match="road.length_m"):
+            player.play(greedy.net, 2, 0)
+    finally:
+        player.close()

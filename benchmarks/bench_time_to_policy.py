@@ -36,6 +36,7 @@ import argparse
 import functools
 import os
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -184,7 +185,9 @@ def hcdqn_run(env_id: str, config: dict, seed: int, budget: int, check_every: in
 
 def save_network(run: Run, path: Path) -> None:
     """`run`'s best network as TorchScript (traced: it takes a batch of any size)."""
-    torch.jit.save(run.best_policy.net, str(path))
+    with warnings.catch_warnings():  # TorchScript is deprecated in favour of torch.export; it still saves
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.jit.save(run.best_policy.net, str(path))
 
 
 def sb3_policy_kwargs(cfg: DQNConfig) -> dict:

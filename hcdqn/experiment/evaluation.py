@@ -41,6 +41,11 @@ def validation_seed_base(episode_set: int, episodes: int) -> int:
 Act = Callable[[list[int], np.ndarray], np.ndarray]  # (indices of the runs or episodes still going, their observations) -> actions
 
 
+def split(total: int, parts: int) -> list[int]:
+    """`total` in `parts` counts as equal as they go, the larger ones first."""
+    return [total // parts + (i < total % parts) for i in range(parts)]
+
+
 def run_episode(env: gym.Env, policy, seed: int) -> dict:
     """One episode of `policy` from ``reset(seed)``; its metrics."""
     obs, info = env.reset(seed=seed)

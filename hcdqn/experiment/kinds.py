@@ -25,7 +25,7 @@ from hcdqn.agents.qlearning import QLearningConfig, TabularQAgent, train_qlearni
 from hcdqn.agents.rules import RULES
 from hcdqn.errors import ConfigError
 from hcdqn.experiment.configs import make_env
-from hcdqn.experiment.evaluation import act_in_blocks, play_episodes, validation_seed_base
+from hcdqn.experiment.evaluation import act_in_blocks, play_episodes, split, validation_seed_base
 from hcdqn.experiment.folder import CellFolder
 from hcdqn.registration import BACKENDS
 from hcdqn.scenario import Settings, resolve_config, schema_of
@@ -353,11 +353,6 @@ class PQNKind(DQNKind):
     name, sections, record = "pqn", ("pqn",), "pqn"
     agent_class, config_class = PQNAgent, PQNConfig
     trainer = staticmethod(train_pqn)
-
-
-def split(total: int, parts: int) -> list[int]:
-    """`total` in `parts` counts as equal as they go, the larger ones first."""
-    return [total // parts + (i < total % parts) for i in range(parts)]
 
 
 AGENT_KINDS: dict[str, AgentKind] = {}

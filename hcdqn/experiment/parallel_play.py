@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from hcdqn.experiment.evaluation import play_episodes
+from hcdqn.experiment.evaluation import play_episodes, split
 from hcdqn.subprocess_env import worker_start_method
 
 _env: gym.Env | None = None  # a worker's env, built at its first share
@@ -54,7 +54,7 @@ class ParallelPlayer:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             torch.jit.save(net, buffer)
-        shares = [episodes // self.workers + (i < episodes % self.workers) for i in range(self.workers)]
+        shares = split(episodes, self.workers)
         starts = np.cumsum([0, *shares[:-1]])
         futures = [self.pool.submit(_play, self.env_fn, buffer.getvalue(), n, seed_base + int(s)) for s, n in zip(starts, shares) if n]
         return [m for future in futures for m in future.result()]

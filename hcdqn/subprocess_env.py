@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import functools
 import multiprocessing
+import sys
+import types
 from typing import Callable
 
 import gymnasium as gym
@@ -18,21 +20,70 @@ import numpy as np
 
 def worker_start_method(*fns: Callable) -> str:
     """The start method for processes that run `fns`: a fork server that has imported their
-    modules and ``__main__`` once (where the platform has one; else "spawn"), so that each process
-    forks from it in milliseconds instead of importing them afresh, as a spawned one does (seconds
-    each: torch, pandas, highway-env). The server starts no simulation, so each process still
-    starts its own. It starts at the first such process, once per process: later processes get
-    the environment variables and preloaded modules of that moment."""
+    modules once (where the platform has one; else "spawn"), so that each process forks from it
+    in milliseconds instead of importing them afresh, as a spawned one does (seconds each: torch,
+    pandas, highway-env). The server starts no simulation, so each process still starts its own.
+    It starts at the first such process, once per process: later processes get the environment
+    variables and preloaded modules of that moment."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return "spawn"
-    modules = {"__main__"}
+    # read when the server starts (once per process): a module named later is imported by each process instead
+    multiprocessing.set_forkserver_preload(preload_modules(*fns))
+    return "forkserver"
+
+
+def preload_modules(*fns: Callable) -> list[str]:
+    """The modules a fork server imports for `fns`, in the order this process imported them: each
+    fn's module, and for a script's function (``__main__``, a lambda too) the modules of what it
+    names and of what the script imported. The server cannot import ``__main__`` itself
+    (multiprocessing's preload of ``__main__`` is a no-op before Python 3.14: the script's path never
+    reaches the server), yet each process runs the script's imports again."""
+    wanted = {"__main__"}  # a no-op where the platform cannot, the script itself where it can
     for fn in fns:
         while isinstance(fn, functools.partial):
             fn = fn.func
-        modules.add(getattr(fn, "__module__", None) or "__main__")
-    # read when the server starts (once per process): a module named later is imported by each process instead
-    multiprocessing.set_forkserver_preload(sorted(modules))
-    return "forkserver"
+        module = getattr(fn, "__module__", None) or "__main__"
+        wanted.add(module)
+        if module == "__main__":
+            wanted |= _modules_named(fn)
+    if "__main__" in wanted and "__main__" in sys.modules:
+        wanted |= _modules_of(v for k, v in vars(sys.modules["__main__"]).items() if not k.startswith("__"))
+    order = {name: i for i, name in enumerate(sys.modules)}
+    return sorted((m for m in wanted if m == "__main__" or _importable(m)), key=lambda m: order.get(m, -1))
+
+
+def _modules_named(fn: Callable, depth: int = 3) -> set[str]:
+    """The modules of the globals a function's code names, and of its closure's values."""
+    code, names = getattr(fn, "__code__", None), getattr(fn, "__globals__", {})
+    if code is None:
+        return set()
+    found = _modules_of(names[name] for name in code.co_names if name in names)
+    for cell in getattr(fn, "__closure__", None) or ():
+        try:
+            value = cell.cell_contents
+        except ValueError:  # an empty cell
+            continue
+        found |= _modules_of([value])
+        if depth and callable(value) and getattr(value, "__module__", None) == "__main__":
+            found |= _modules_named(value, depth - 1)
+    return found
+
+
+def _modules_of(values) -> set[str]:
+    """The modules that define `values` (a module: itself)."""
+    found = set()
+    for value in values:
+        name = value.__name__ if isinstance(value, types.ModuleType) else getattr(value, "__module__", None)
+        if isinstance(name, str) and name != "__main__":
+            found.add(name)
+    return found
+
+
+def _importable(name: str) -> bool:
+    """Whether `name` is a module this process imported from a file (which a fresh process can
+    import by name the same way)."""
+    module = sys.modules.get(name)
+    return module is not None and getattr(module, "__file__", None) is not None and name != "builtins"
 
 
 def info_of(infos: dict, i: int) -> dict:

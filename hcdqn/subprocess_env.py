@@ -34,11 +34,11 @@ def worker_start_method(*fns: Callable) -> str:
 
 def preload_modules(*fns: Callable) -> list[str]:
     """The modules a fork server imports for `fns`, in the order this process imported them: each
-    fn's module, and for a script's function (``__main__``, a lambda too) the modules of what it
-    names and of what the script imported. The server cannot import ``__main__`` itself
-    (multiprocessing's preload of ``__main__`` is a no-op before Python 3.14: the script's path never
-    reaches the server), yet each process runs the script's imports again."""
-    wanted = {"__main__"}  # a no-op where the platform cannot, the script itself where it can
+    fn's module; for a script's function (``__main__``, a lambda too) the modules of what it names;
+    and, where ``__main__`` is a script, the modules it imported, as each process runs the script's
+    imports again (multiprocessing's own preload of ``__main__`` does nothing on Python 3.11: the
+    server never gets the script's path)."""
+    wanted = {"__main__"}  # the script itself, on a Python whose server can import it
     for fn in fns:
         while isinstance(fn, functools.partial):
             fn = fn.func
@@ -46,8 +46,9 @@ def preload_modules(*fns: Callable) -> list[str]:
         wanted.add(module)
         if module == "__main__":
             wanted |= _modules_named(fn)
-    if "__main__" in wanted and "__main__" in sys.modules:
-        wanted |= _modules_of(v for k, v in vars(sys.modules["__main__"]).items() if not k.startswith("__"))
+    script = sys.modules.get("__main__")
+    if getattr(script, "__file__", None):
+        wanted |= _modules_of(v for k, v in vars(script).items() if not k.startswith("__"))
     order = {name: i for i, name in enumerate(sys.modules)}
     return sorted((m for m in wanted if m == "__main__" or _importable(m)), key=lambda m: order.get(m, -1))
 

@@ -78,18 +78,20 @@ def test_a_learning_phase_is_adam_on_the_squared_error_to_the_lambda_returns():
 
 def test_validation_counts_every_learning_phase_and_ends_on_the_last():
     seen = []
-    train(make_vector_env([Chain] * 4), chain_config(total_steps=128), validate=lambda a, n: seen.append((a.updates, n)) or 0.0,
-          validation_interval=64)  # fmt: skip
+    cfg = chain_config(total_steps=128)
+    train(make_vector_env([Chain] * 4), cfg, validate=lambda a, n: seen.append((a.updates, n)) or 0.0, validation_interval=64)
     # at steps 64 and 128 (the ends of rollouts, before their updates), then the final network; from
     # the second on, each plays the network and the best one so far on the same episode set
-    assert seen == [(0, 0), (8, 1), (8, 1), (16, 2), (16, 2)]
+    phase = cfg.epochs * cfg.minibatches  # the updates of one learning phase
+    assert seen == [(0, 0), (phase, 1), (phase, 1), (2 * phase, 2), (2 * phase, 2)]
 
 
 def test_pqn_learns_a_short_chain_without_a_buffer_or_a_target():
-    agent = train(make_vector_env([Chain] * 4), chain_config())
+    cfg = chain_config()
+    agent = train(make_vector_env([Chain] * 4), cfg)
     assert greedy_moves_to_the_end(agent) == 5
     assert agent.buffer is None and agent.target is None
-    assert agent.step >= 4000 and agent.updates == (agent.step // (4 * 16)) * 2 * 4  # rollouts x epochs x minibatches
+    assert agent.step >= 4000 and agent.updates == (agent.step // (4 * 16)) * cfg.epochs * cfg.minibatches  # rollouts x epochs x minibatches
 
 
 def test_the_same_seed_gives_the_same_network_and_a_checkpoint_resumes_it(tmp_path):

@@ -37,7 +37,7 @@ def preload_modules(*fns: Callable) -> list[str]:
     fn's module; for a script's function (``__main__``, a lambda too) the modules of what it names;
     and, where ``__main__`` is a script, the modules it imported, as each process runs the script's
     imports again (multiprocessing's own preload of ``__main__`` does nothing on Python 3.11: the
-    server never gets the script's path)."""
+    server never gets the script's path; CPython issue gh-126631, fixed in later releases)."""
     wanted = {"__main__"}  # the script itself, on a Python whose server can import it
     for fn in fns:
         while isinstance(fn, functools.partial):

@@ -9,7 +9,9 @@ a subprocess, through gymnasium's ``AsyncVectorEnv`` with one env and no autores
 from __future__ import annotations
 
 import functools
+import importlib.machinery
 import multiprocessing
+import os
 import sys
 import types
 from typing import Callable
@@ -23,8 +25,9 @@ def worker_start_method(*fns: Callable) -> str:
     modules once (where the platform has one; else "spawn"), so that each process forks from it
     in milliseconds instead of importing them afresh, as a spawned one does (seconds each: torch,
     pandas, highway-env). The server starts no simulation, so each process still starts its own.
-    It starts at the first such process, once per process: later processes get the environment
-    variables and preloaded modules of that moment."""
+    The server starts with the first process any code here starts by fork server (hcdqn's, or
+    another library's: stable-baselines3's ``SubprocVecEnv`` uses one by default), once per
+    process: later processes get the environment variables and preloaded modules of that moment."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return "spawn"
     # read when the server starts (once per process): a module named later is imported by each process instead
@@ -37,7 +40,8 @@ def preload_modules(*fns: Callable) -> list[str]:
     fn's module; for a script's function (``__main__``, a lambda too) the modules of what it names;
     and, where ``__main__`` is a script, the modules it imported, as each process runs the script's
     imports again (multiprocessing's own preload of ``__main__`` does nothing on Python 3.11: the
-    server never gets the script's path; CPython issue gh-126631, fixed in later releases)."""
+    server never gets the script's path, CPython issue gh-126631). A module the server would find
+    in another file than this process did is left to each worker (``_importable``)."""
     wanted = {"__main__"}  # the script itself, on a Python whose server can import it
     for fn in fns:
         while isinstance(fn, functools.partial):
@@ -81,10 +85,27 @@ def _modules_of(values) -> set[str]:
 
 
 def _importable(name: str) -> bool:
-    """Whether `name` is a module this process imported from a file (which a fresh process can
-    import by name the same way)."""
-    module = sys.modules.get(name)
-    return module is not None and getattr(module, "__file__", None) is not None and name != "builtins"
+    """Whether a fork server started here would import `name` from the file this process did. Its
+    search path starts at the working directory, not at the script's folder (on Python 3.11 the
+    server does not take this process's path: CPython issue gh-117378), and a module it found
+    elsewhere would stand in for this process's own in every worker."""
+    module, top = sys.modules.get(name), sys.modules.get(name.partition(".")[0])
+    if getattr(module, "__file__", None) is None or getattr(top, "__file__", None) is None:
+        return False
+    script = getattr(sys.modules.get("__main__"), "__file__", None)
+    script_dir = os.path.dirname(os.path.abspath(script)) if script else None
+    path = [os.getcwd(), *(p for p in sys.path if isinstance(p, str) and os.path.abspath(p or ".") != script_dir)]
+    for finder in sys.meta_path:  # as the server's import would look, on its own search path
+        if not hasattr(finder, "find_spec"):
+            continue
+        try:
+            found = finder.find_spec(top.__name__, path if finder is importlib.machinery.PathFinder else None)
+        except Exception:  # noqa: BLE001 - a third-party import hook: leave the module to the workers
+            return False
+        if found is not None:
+            origin = getattr(found, "origin", None)
+            return origin is not None and os.path.realpath(origin) == os.path.realpath(top.__file__)
+    return False
 
 
 def info_of(infos: dict, i: int) -> dict:

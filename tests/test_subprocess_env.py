@@ -1,6 +1,7 @@
 """Worker processes' start method: the fork server imports what the workers' functions need."""
 
 import functools
+import multiprocessing
 import subprocess
 import sys
 import textwrap
@@ -8,7 +9,7 @@ import textwrap
 import pytest
 
 from hcdqn.experiment import make_env
-from hcdqn.subprocess_env import preload_modules, worker_start_method
+from hcdqn.subprocess_env import preload_modules
 
 
 def script_function(source: str, **names):
@@ -28,20 +29,21 @@ def test_preload_holds_a_functions_module_and_those_a_scripts_function_names():
     assert "textwrap" in preload_modules(uses_module)
 
 
-@pytest.mark.skipif(worker_start_method() != "forkserver", reason="no fork server on this platform")
-def test_a_scripts_lambda_workers_fork_from_a_server_that_imported_its_modules(tmp_path):
-    """Each worker of a vector env built from a script's lambda imports nothing the script
-    imported: a module that records the processes importing it is imported by the script and
-    the fork server only, not by the two workers."""
-    (tmp_path / "probe_module.py").write_text(textwrap.dedent(f"""
+FORK_SERVER = pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(), reason="no fork server on this platform")
+
+
+def write_script(folder, record):
+    """A script that steps a vector env built from its lambda, and a module beside it that
+    appends the pid and its own path to `record` when imported."""
+    (folder / "probe_module.py").write_text(textwrap.dedent(f"""
         import os
-        with open({str(tmp_path / "imports.txt")!r}, "a") as f:
-            f.write(f"{{os.getpid()}}\\n")
+        with open({str(record)!r}, "a") as f:
+            f.write(f"{{os.getpid()}} {{__file__}}\\n")
         def make():
             import gymnasium as gym
             return gym.make("CartPole-v1")
     """))
-    (tmp_path / "script.py").write_text(textwrap.dedent("""
+    (folder / "script.py").write_text(textwrap.dedent("""
         import os
         import gymnasium as gym
         import probe_module
@@ -54,7 +56,34 @@ def test_a_scripts_lambda_workers_fork_from_a_server_that_imported_its_modules(t
             envs.close()
             print(os.getpid())
     """))
-    done = subprocess.run([sys.executable, str(tmp_path / "script.py")], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+
+
+def run_script(script, cwd) -> str:
+    done = subprocess.run([sys.executable, str(script)], cwd=cwd, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    importers = (tmp_path / "imports.txt").read_text().split()
-    assert done.stdout.split()[-1] in importers and len(importers) == 2, importers  # the script, the server
+    return done.stdout.split()[-1]  # the script's pid
+
+
+@FORK_SERVER
+def test_a_scripts_lambda_workers_fork_from_a_server_that_imported_its_modules(tmp_path):
+    """Each worker of a vector env built from a script's lambda imports nothing the script
+    imported: a module that records the processes importing it is imported by the script and
+    the fork server only, not by the two workers."""
+    write_script(tmp_path, tmp_path / "imports.txt")
+    pid = run_script(tmp_path / "script.py", cwd=tmp_path)
+    importers = [line.split()[0] for line in (tmp_path / "imports.txt").read_text().splitlines()]
+    assert pid in importers and len(importers) == 2, importers  # the script, the server
+
+
+@FORK_SERVER
+def test_a_module_the_server_would_find_elsewhere_is_left_to_the_workers(tmp_path):
+    """Run from a folder holding another module of the same name (one that raises on import),
+    the workers still get the script's own module, and nothing stops the server."""
+    (tmp_path / "app").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    write_script(tmp_path / "app", tmp_path / "imports.txt")
+    (tmp_path / "elsewhere" / "probe_module.py").write_text("raise RuntimeError('not the script module')\n")
+    run_script(tmp_path / "app" / "script.py", cwd=tmp_path / "elsewhere")
+    files = {line.split()[1] for line in (tmp_path / "imports.txt").read_text().splitlines()}
+    assert files == {str(tmp_path / "app" / "probe_module.py")}
+    assert len((tmp_path / "imports.txt").read_text().splitlines()) == 3  # the script and each worker

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import functools
 import importlib.machinery
+import json
 import multiprocessing
 import os
+import subprocess
 import sys
 import types
+from multiprocessing import forkserver, spawn, util
 from typing import Callable
 
 import gymnasium as gym
@@ -32,6 +35,7 @@ def worker_start_method(*fns: Callable) -> str:
         return "spawn"
     # read when the server starts (once per process): a module named later is imported by each process instead
     multiprocessing.set_forkserver_preload(preload_modules(*fns))
+    forkserver.ensure_running()  # now, in the working directory the preload was checked in
     return "forkserver"
 
 
@@ -84,17 +88,28 @@ def _modules_of(values) -> set[str]:
     return found
 
 
+@functools.cache
+def server_search_path(cwd: str) -> tuple[str, ...]:
+    """The search path of a fork server started in `cwd`: that of ``python -c`` there, with this
+    process's interpreter, flags and environment (not this process's path, nor entries a script
+    added to it); empty if it cannot be read."""
+    command = [spawn.get_executable(), *util._args_from_interpreter_flags(), "-c", "import json, sys; print(json.dumps(sys.path))"]
+    try:
+        done = subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=60, check=True)
+        return tuple(os.path.join(cwd, p) for p in json.loads(done.stdout))  # "" is the working directory
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return ()
+
+
 def _importable(name: str) -> bool:
     """Whether a fork server started here would import `name` from the file this process did. Its
-    search path starts at the working directory, not at the script's folder (on Python 3.11 the
-    server does not take this process's path: CPython issue gh-117378), and a module it found
-    elsewhere would stand in for this process's own in every worker."""
+    search path is not this process's (on Python 3.11 the server does not take it: CPython issue
+    gh-117378; ``server_search_path``), and a module it found elsewhere would stand in for this
+    process's own in every worker."""
     module, top = sys.modules.get(name), sys.modules.get(name.partition(".")[0])
     if getattr(module, "__file__", None) is None or getattr(top, "__file__", None) is None:
         return False
-    script = getattr(sys.modules.get("__main__"), "__file__", None)
-    script_dir = os.path.dirname(os.path.abspath(script)) if script else None
-    path = [os.getcwd(), *(p for p in sys.path if isinstance(p, str) and os.path.abspath(p or ".") != script_dir)]
+    path = list(server_search_path(os.getcwd()))
     for finder in sys.meta_path:  # as the server's import would look, on its own search path
         if not hasattr(finder, "find_spec"):
             continue

@@ -2,6 +2,7 @@
 
 import functools
 import multiprocessing
+import os
 import subprocess
 import sys
 import textwrap
@@ -87,3 +88,21 @@ def test_a_module_the_server_would_find_elsewhere_is_left_to_the_workers(tmp_pat
     files = {line.split()[1] for line in (tmp_path / "imports.txt").read_text().splitlines()}
     assert files == {str(tmp_path / "app" / "probe_module.py")}
     assert len((tmp_path / "imports.txt").read_text().splitlines()) == 3  # the script and each worker
+
+
+@FORK_SERVER
+def test_a_module_on_a_path_the_script_added_is_not_taken_from_the_servers_path(tmp_path):
+    """A script that puts its module's folder on sys.path itself, where the server's own path
+    (here PYTHONPATH) holds another module of that name: the workers get the script's."""
+    for folder in ("app", "lib", "decoy"):
+        (tmp_path / folder).mkdir()
+    write_script(tmp_path / "lib", tmp_path / "imports.txt")
+    script = (tmp_path / "lib" / "script.py").read_text()
+    (tmp_path / "lib" / "script.py").unlink()
+    (tmp_path / "app" / "script.py").write_text(f"import sys\nsys.path.insert(0, {str(tmp_path / 'lib')!r})\n" + script)
+    (tmp_path / "decoy" / "probe_module.py").write_text("raise RuntimeError('not the script module')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "decoy"), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, str(tmp_path / "app" / "script.py")], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    files = {line.split()[1] for line in (tmp_path / "imports.txt").read_text().splitlines()}
+    assert files == {str(tmp_path / "lib" / "probe_module.py")}

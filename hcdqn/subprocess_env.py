@@ -8,6 +8,7 @@ a subprocess, through gymnasium's ``AsyncVectorEnv`` with one env and no autores
 
 from __future__ import annotations
 
+import ast
 import functools
 import importlib.machinery
 import json
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import types
 from multiprocessing import forkserver, spawn, util
+from pathlib import Path
 from typing import Callable
 
 import gymnasium as gym
@@ -42,10 +44,11 @@ def worker_start_method(*fns: Callable) -> str:
 def preload_modules(*fns: Callable) -> list[str]:
     """The modules a fork server imports for `fns`, in the order this process imported them: each
     fn's module; for a script's function (``__main__``, a lambda too) the modules of what it names;
-    and, where ``__main__`` is a script, the modules it imported, as each process runs the script's
-    imports again (multiprocessing's own preload of ``__main__`` does nothing on Python 3.11: the
-    server never gets the script's path, CPython issue gh-126631). A module the server would find
-    in another file than this process did is left to each worker (``_importable``)."""
+    and, where ``__main__`` is a script, the modules it imported (its globals' and its top-level
+    import statements'), as each process runs the script's imports again (multiprocessing's own
+    preload of ``__main__`` does nothing on Python 3.11: the server never gets the script's path,
+    CPython issue gh-126631). A module the server would find in another file than this process did
+    is left to each worker (``_importable``)."""
     wanted = {"__main__"}  # the script itself, on a Python whose server can import it
     for fn in fns:
         while isinstance(fn, functools.partial):
@@ -57,6 +60,7 @@ def preload_modules(*fns: Callable) -> list[str]:
     script = sys.modules.get("__main__")
     if getattr(script, "__file__", None):
         wanted |= _modules_of(v for k, v in vars(script).items() if not k.startswith("__"))
+        wanted |= _imports_of(script.__file__)
     order = {name: i for i, name in enumerate(sys.modules)}
     return sorted((m for m in wanted if m == "__main__" or _importable(m)), key=lambda m: order.get(m, -1))
 
@@ -75,6 +79,25 @@ def _modules_named(fn: Callable, depth: int = 3) -> set[str]:
         found |= _modules_of([value])
         if depth and callable(value) and getattr(value, "__module__", None) == "__main__":
             found |= _modules_named(value, depth - 1)
+    return found
+
+
+def _imports_of(path: str) -> set[str]:
+    """The modules a script's top-level import statements name (``import a.b`` binds only ``a``),
+    outside its functions and classes; none if it cannot be read."""
+    try:
+        tree = ast.parse(Path(path).read_bytes())
+    except (OSError, SyntaxError, ValueError):
+        return set()
+    found, todo = set(), list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found |= {node.module, *(f"{node.module}.{alias.name}" for alias in node.names if f"{node.module}.{alias.name}" in sys.modules)}
+        elif not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)):
+            todo.extend(child for child in ast.iter_child_nodes(node) if isinstance(child, ast.stmt))
     return found
 
 

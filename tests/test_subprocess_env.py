@@ -106,3 +106,23 @@ def test_a_module_on_a_path_the_script_added_is_not_taken_from_the_servers_path(
     assert done.returncode == 0, done.stderr
     files = {line.split()[1] for line in (tmp_path / "imports.txt").read_text().splitlines()}
     assert files == {str(tmp_path / "lib" / "probe_module.py")}
+
+
+def test_a_scripts_dotted_imports_are_preloaded_and_those_in_its_functions_are_not(tmp_path):
+    """``import a.b`` binds only ``a``: the preload reads the script's top-level import statements."""
+    (tmp_path / "script.py").write_text(textwrap.dedent("""
+        import json.decoder
+        if True:
+            from email import message
+        from hcdqn.subprocess_env import preload_modules
+
+        def later():
+            import csv
+
+        if __name__ == "__main__":
+            print(" ".join(preload_modules(lambda: None)))
+    """))
+    done = subprocess.run([sys.executable, str(tmp_path / "script.py")], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    preload = done.stdout.split()
+    assert {"json.decoder", "email.message", "hcdqn.subprocess_env"} <= set(preload) and "csv" not in preload

@@ -30,9 +30,9 @@ def worker_start_method(*fns: Callable) -> str:
     modules once (where the platform has one; else "spawn"), so that each process forks from it
     in milliseconds instead of importing them afresh, as a spawned one does (seconds each: torch,
     pandas, highway-env). The server starts no simulation, so each process still starts its own.
-    The server starts with the first process any code here starts by fork server (hcdqn's, or
-    another library's: stable-baselines3's ``SubprocVecEnv`` uses one by default), once per
-    process: later processes get the environment variables and preloaded modules of that moment."""
+    The server starts at the first call here, or earlier with another library's first fork-server
+    process (stable-baselines3's ``SubprocVecEnv`` uses one by default), once per process: later
+    processes get the environment variables and preloaded modules of that moment."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return "spawn"
     # read when the server starts (once per process): a module named later is imported by each process instead

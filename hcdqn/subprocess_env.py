@@ -44,11 +44,11 @@ def worker_start_method(*fns: Callable) -> str:
 def preload_modules(*fns: Callable) -> list[str]:
     """The modules a fork server imports for `fns`, in the order this process imported them: each
     fn's module; for a script's function (``__main__``, a lambda too) the modules of what it names;
-    and, where ``__main__`` is a script, the modules it imported (its globals' and its top-level
-    import statements'), as each process runs the script's imports again (multiprocessing's own
-    preload of ``__main__`` does nothing on Python 3.11: the server never gets the script's path,
-    CPython issue gh-126631). A module the server would find in another file than this process did
-    is left to each worker (``_importable``)."""
+    and, where ``__main__`` is a script, the modules its top-level import statements name, as
+    each process runs the script's imports again (multiprocessing's own preload of ``__main__``
+    does nothing on Python 3.11: the server never gets the script's path, CPython issue
+    gh-126631). A module the server would find in another file than this process did is left to
+    each worker (``_importable``)."""
     wanted = {"__main__"}  # the script itself, on a Python whose server can import it
     for fn in fns:
         while isinstance(fn, functools.partial):
@@ -57,10 +57,9 @@ def preload_modules(*fns: Callable) -> list[str]:
         wanted.add(module)
         if module == "__main__":
             wanted |= _modules_named(fn)
-    script = sys.modules.get("__main__")
-    if getattr(script, "__file__", None):
-        wanted |= _modules_of(v for k, v in vars(script).items() if not k.startswith("__"))
-        wanted |= _imports_of(script.__file__)
+    script = getattr(sys.modules.get("__main__"), "__file__", None)
+    if script:
+        wanted |= _imports_of(script)
     order = {name: i for i, name in enumerate(sys.modules)}
     return sorted((m for m in wanted if m == "__main__" or _importable(m)), key=lambda m: order.get(m, -1))
 
@@ -96,7 +95,7 @@ def _imports_of(path: str) -> set[str]:
             found |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             found |= {node.module, *(f"{node.module}.{alias.name}" for alias in node.names if f"{node.module}.{alias.name}" in sys.modules)}
-        elif not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)):
+        elif not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             todo.extend(child for child in ast.iter_child_nodes(node) if isinstance(child, ast.stmt))
     return found
 
